@@ -1,0 +1,65 @@
+//! The task registry: ids with versions, as Gymnasium's `gymnasium.make`.
+
+use crate::env::{Env, EnvError};
+use crate::native;
+use crate::wrappers::TimeLimit;
+
+/// One registered task.
+#[derive(Clone, Copy)]
+pub struct Entry {
+    pub id: &'static str,
+    /// The episode length that [`make`] enforces with [`TimeLimit`].
+    pub max_episode_steps: usize,
+    /// Builds the task without wrappers.
+    pub build: fn() -> Result<Box<dyn Env>, EnvError>,
+}
+
+fn boxed<E: Env + Default + 'static>() -> Result<Box<dyn Env>, EnvError> {
+    Ok(Box::new(E::default()))
+}
+
+/// Every registered task, in listing order.
+pub fn entries() -> Vec<Entry> {
+    vec![
+        Entry {
+            id: native::pendulum::ID,
+            max_episode_steps: native::pendulum::MAX_EPISODE_STEPS,
+            build: boxed::<native::Pendulum>,
+        },
+        Entry {
+            id: native::mountain_car::ID,
+            max_episode_steps: native::mountain_car::MAX_EPISODE_STEPS,
+            build: boxed::<native::MountainCarContinuous>,
+        },
+    ]
+}
+
+/// Every registered id.
+pub fn ids() -> Vec<&'static str> {
+    entries().iter().map(|e| e.id).collect()
+}
+
+/// Looks up a task by id; an unknown id is an error listing the known ones.
+pub fn entry(id: &str) -> Result<Entry, EnvError> {
+    entries()
+        .into_iter()
+        .find(|e| e.id == id)
+        .ok_or_else(|| EnvError::UnknownId {
+            id: id.to_string(),
+            known: ids().into_iter().map(String::from).collect(),
+        })
+}
+
+/// The task without wrappers (no time limit).
+pub fn make_raw(id: &str) -> Result<Box<dyn Env>, EnvError> {
+    (entry(id)?.build)()
+}
+
+/// The task with its registered time limit, as `gymnasium.make(id)`.
+pub fn make(id: &str) -> Result<Box<dyn Env>, EnvError> {
+    let entry = entry(id)?;
+    Ok(Box::new(TimeLimit::new(
+        (entry.build)()?,
+        entry.max_episode_steps,
+    )))
+}

@@ -1,0 +1,1 @@
+//! Networks for loop-rl (see issue "Networks on candle").
