@@ -91,7 +91,7 @@ impl Env for Pendulum {
         let u = action[0].clamp(-MAX_TORQUE, MAX_TORQUE);
         let (th, thdot) = (self.theta, self.theta_dot);
         let costs =
-            angle_normalize(th).powi(2) + 0.1 * thdot * thdot + (0.001_f32 * (u * u)) as f64;
+            angle_normalize(th).powi(2) + 0.1 * (thdot * thdot) + (0.001_f32 * (u * u)) as f64;
         let torque_term = ((3.0 / (M * L * L)) as f32 * u) as f64;
         let new_thdot = (thdot + (3.0 * G / (2.0 * L) * th.sin() + torque_term) * DT)
             .clamp(-MAX_SPEED, MAX_SPEED);
