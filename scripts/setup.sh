@@ -1,16 +1,43 @@
 #!/usr/bin/env bash
 # Installs what loop-rl's build, tests and quick start need on a fresh machine, into the project:
 # Python packages (Gymnasium and MuJoCo wheels for reference data and the MuJoCo library) under
-# .deps/py. Safe to run again: it skips what is already there.
+# .deps/py, and the MuJoCo link directory that mujoco-rs builds against (.deps/mujoco/lib) with a
+# Cargo config fragment (.deps/cargo-mujoco.toml, included by .cargo/config.toml) that puts that
+# directory into every binary's rpath. Safe to run again: it skips what is already there.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
 PY_DIR=.deps/py
-PY_PACKAGES=("gymnasium==1.4.0" "mujoco==3.17.0" "numpy>=2")
+PY_PACKAGES=("gymnasium[mujoco]==1.4.0" "mujoco==3.17.0" "numpy>=2")
 
-if ! PYTHONPATH=$PY_DIR python3 -c "import gymnasium, mujoco, numpy; assert gymnasium.__version__ == '1.4.0' and mujoco.__version__ == '3.17.0'" 2>/dev/null; then
+if ! PYTHONPATH=$PY_DIR python3 -c "import gymnasium, mujoco, numpy, imageio; assert gymnasium.__version__ == '1.4.0' and mujoco.__version__ == '3.17.0'" 2>/dev/null; then
   echo "setup: installing ${PY_PACKAGES[*]} into $PY_DIR"
   python3 -m pip install --quiet --disable-pip-version-check --target "$PY_DIR" --upgrade "${PY_PACKAGES[@]}"
+fi
+
+# MuJoCo for mujoco-rs (=7.0.0, MuJoCo 3.17.0): the wheel ships libmujoco.so.3.17.0 only; the
+# build script wants an unversioned libmujoco.so in MUJOCO_DYNAMIC_LINK_DIR (set, absolute, by
+# .cargo/config.toml to .deps/mujoco/lib).
+MJ_VERSION=3.17.0
+MJ_WHEEL_LIB=$PY_DIR/mujoco/libmujoco.so.$MJ_VERSION
+MJ_LIB_DIR=.deps/mujoco/lib
+if [ ! -f "$MJ_WHEEL_LIB" ]; then
+  echo "setup: $MJ_WHEEL_LIB is missing after installing mujoco==$MJ_VERSION" >&2
+  exit 1
+fi
+mkdir -p "$MJ_LIB_DIR"
+ln -sfn "../../py/mujoco/libmujoco.so.$MJ_VERSION" "$MJ_LIB_DIR/libmujoco.so.$MJ_VERSION"
+ln -sfn "libmujoco.so.$MJ_VERSION" "$MJ_LIB_DIR/libmujoco.so"
+MJ_LIB_ABS=$(cd "$MJ_LIB_DIR" && pwd -P)
+# Binaries and tests find the library through an rpath, not LD_LIBRARY_PATH. Cargo config paths in
+# rustflags cannot be relative, so the absolute path is written here, outside version control.
+RPATH_CONFIG=.deps/cargo-mujoco.toml
+RPATH_TEXT="# Written by scripts/setup.sh; included by .cargo/config.toml.
+[target.'cfg(target_os = \"linux\")']
+rustflags = [\"-C\", \"link-arg=-Wl,-rpath,$MJ_LIB_ABS\"]"
+if [ ! -f "$RPATH_CONFIG" ] || [ "$(cat "$RPATH_CONFIG")" != "$RPATH_TEXT" ]; then
+  echo "setup: writing $RPATH_CONFIG (rpath $MJ_LIB_ABS)"
+  printf '%s\n' "$RPATH_TEXT" > "$RPATH_CONFIG"
 fi
 
 for component in rustfmt clippy; do

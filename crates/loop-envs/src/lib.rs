@@ -4,6 +4,8 @@
 //! ([`registry::make`]).
 
 pub mod env;
+#[cfg(feature = "mujoco")]
+pub mod mujoco;
 pub mod native;
 pub mod registry;
 pub mod space;

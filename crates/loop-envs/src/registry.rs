@@ -20,7 +20,8 @@ fn boxed<E: Env + Default + 'static>() -> Result<Box<dyn Env>, EnvError> {
 
 /// Every registered task, in listing order.
 pub fn entries() -> Vec<Entry> {
-    vec![
+    #[allow(unused_mut)]
+    let mut entries = vec![
         Entry {
             id: native::pendulum::ID,
             max_episode_steps: native::pendulum::MAX_EPISODE_STEPS,
@@ -31,7 +32,14 @@ pub fn entries() -> Vec<Entry> {
             max_episode_steps: native::mountain_car::MAX_EPISODE_STEPS,
             build: boxed::<native::MountainCarContinuous>,
         },
-    ]
+    ];
+    #[cfg(feature = "mujoco")]
+    entries.extend(crate::mujoco::tasks().into_iter().map(|(id, build)| Entry {
+        id,
+        max_episode_steps: crate::mujoco::MAX_EPISODE_STEPS,
+        build,
+    }));
+    entries
 }
 
 /// Every registered id.
