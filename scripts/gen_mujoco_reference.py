@@ -20,6 +20,7 @@ Run: PYTHONPATH=.deps/py python3 scripts/gen_mujoco_reference.py
 """
 import json
 import os
+import tempfile
 import warnings
 
 import gymnasium as gym
@@ -31,7 +32,9 @@ assert mujoco.__version__ == "3.17.0", f"need mujoco 3.17.0, found {mujoco.__ver
 assert int(np.__version__.split(".")[0]) >= 2, "numpy 2 promotion rules (NEP 50) are assumed"
 warnings.filterwarnings("ignore")  # stepping past termination warns; we do it on purpose
 
-OUT = os.path.join(os.path.dirname(__file__), "..", "crates", "loop-envs", "testdata", "mujoco")
+OUT = os.path.abspath(
+    os.path.join(os.path.dirname(__file__), "..", "crates", "loop-envs", "testdata", "mujoco")
+)
 STEPS = 1000
 TASKS = [
     "HalfCheetah-v5",
@@ -83,6 +86,7 @@ def rollout(env_id, qpos, qvel, actions, **kwargs):
 
 
 def main():
+    os.chdir(tempfile.gettempdir())  # MuJoCo appends warnings to MUJOCO_LOG.TXT in the cwd
     manifest = {
         "gymnasium": gym.__version__,
         "mujoco": mujoco.__version__,
