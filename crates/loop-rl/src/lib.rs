@@ -1,1 +1,17 @@
+//! loop-rl: LOOP — Learning Off-Policy with Online Planning (Sikchi, Zhou, Held; CoRL 2021).
+//!
+//! The library behind the `loop-rl` tool: configuration, seeding, agents, training loops,
+//! evaluation and reports. Environments live in `loop-envs`, networks in `loop-nn`.
 
+pub mod agents;
+pub mod config;
+pub mod error;
+pub mod io;
+pub mod report;
+pub mod rollout;
+pub mod seeding;
+pub mod train;
+
+pub use config::{Config, ConfigBuilder};
+pub use error::{Error, Result};
+pub use seeding::Seeds;

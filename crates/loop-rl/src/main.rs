@@ -1,1 +1,274 @@
-fn main() {}
+//! The `loop-rl` command-line tool.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use anyhow::{Context, bail};
+use clap::{Args, Parser, Subcommand};
+use ndarray::{Array1, Array2};
+
+use loop_rl::agents::{Agent, RandomAgent};
+use loop_rl::config::{Config, ConfigBuilder, PRESETS};
+use loop_rl::io::{Npz, read_npy};
+use loop_rl::rollout::rollout;
+use loop_rl::seeding::Seeds;
+use loop_rl::train::{self, RunDir, build_env, run_dir, train_online};
+
+/// LOOP — Learning Off-Policy with Online Planning (Sikchi, Zhou, Held; CoRL 2021).
+#[derive(Parser)]
+#[command(name = "loop-rl", version, about, propagate_version = true)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Train an agent; writes config, metrics, log and checkpoints into a run directory.
+    Train(TrainArgs),
+    /// Inspect and roll out environments.
+    #[command(subcommand)]
+    Env(EnvCommand),
+    /// Show the resolved configuration, or the presets.
+    #[command(subcommand)]
+    Config(ConfigCommand),
+}
+
+/// The layers that make a config: defaults ← preset ← file ← flags ← `--set`.
+#[derive(Args, Clone, Default)]
+struct ConfigArgs {
+    /// A named preset (`loop-rl config presets` lists them).
+    #[arg(long)]
+    preset: Option<String>,
+    /// A TOML config file; keys it does not name keep their defaults.
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// Override one key, e.g. `--set planner.horizon=4` (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    overrides: Vec<String>,
+}
+
+#[derive(Args)]
+struct TrainArgs {
+    /// Algorithm (run.algo): `random`.
+    #[arg(long)]
+    algo: Option<String>,
+    /// Task id (env.id), e.g. Pendulum-v1 (`loop-rl env list`).
+    #[arg(long)]
+    env: Option<String>,
+    /// Environment steps (run.steps).
+    #[arg(long)]
+    steps: Option<usize>,
+    /// Master seed (run.seed).
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Run directory [default: runs/<task>/<algo>/<seed>-<timestamp>].
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+    #[command(flatten)]
+    config: ConfigArgs,
+}
+
+#[derive(Subcommand)]
+enum EnvCommand {
+    /// Every registered task with its dimensions, action bounds and episode length.
+    List,
+    /// Set a physical state, apply fixed actions, write the trajectory as .npz.
+    Rollout(RolloutArgs),
+}
+
+#[derive(Args)]
+struct RolloutArgs {
+    /// Task id.
+    #[arg(long)]
+    env: String,
+    /// The physical state: a float64 .npy vector (MuJoCo tasks: qpos ++ qvel).
+    #[arg(long, value_name = "STATE.npy")]
+    init_state: PathBuf,
+    /// The actions: a float32 .npy array [T, act_dim].
+    #[arg(long, value_name = "ACTIONS.npy")]
+    actions: PathBuf,
+    /// Output .npz with obs [T+1, obs_dim] f64, reward [T] f64, terminated [T] bool, truncated [T] bool.
+    #[arg(long, value_name = "OUT.npz")]
+    out: PathBuf,
+}
+
+#[derive(Subcommand)]
+enum ConfigCommand {
+    /// Print the resolved config as TOML.
+    Show(ConfigArgs),
+    /// List the presets.
+    Presets,
+}
+
+fn resolve(args: &ConfigArgs, flags: &[(&str, toml::Value)]) -> anyhow::Result<Config> {
+    let mut builder = ConfigBuilder::new();
+    if let Some(name) = &args.preset {
+        builder = builder.preset(name)?;
+    }
+    if let Some(path) = &args.config {
+        builder = builder.file(path)?;
+    }
+    for (path, value) in flags {
+        builder = builder.set_value(path, value.clone())?;
+    }
+    for assignment in &args.overrides {
+        builder = builder.set(assignment)?;
+    }
+    Ok(builder.build()?)
+}
+
+fn cmd_train(args: TrainArgs) -> anyhow::Result<()> {
+    let mut flags: Vec<(&str, toml::Value)> = Vec::new();
+    if let Some(algo) = &args.algo {
+        flags.push(("run.algo", algo.clone().into()));
+    }
+    if let Some(env) = &args.env {
+        flags.push(("env.id", env.clone().into()));
+    }
+    if let Some(steps) = args.steps {
+        flags.push(("run.steps", (steps as i64).into()));
+    }
+    if let Some(seed) = args.seed {
+        flags.push(("run.seed", (seed as i64).into()));
+    }
+    let config = resolve(&args.config, &flags)?;
+    // Build the task first: an unknown id fails before anything is written.
+    let env = build_env(&config)?;
+    let spec = env.spec().clone();
+    let out = args.out.unwrap_or_else(|| run_dir::default_path(&config));
+    let run = RunDir::create(&out, &config, &spec.source)?;
+    init_log(&run.log_file())?;
+    // First Ctrl-C: stop at the next step boundary with everything logged; second: exit now.
+    ctrlc::set_handler(|| {
+        if train::stop_requested() {
+            std::process::exit(130);
+        }
+        train::request_stop();
+    })
+    .context("installing the Ctrl-C handler")?;
+
+    let seeds = Seeds::new(config.run.seed);
+    let mut agent: Box<dyn Agent> = match config.run.algo.as_str() {
+        "random" => Box::new(RandomAgent::new(&spec.action_space, seeds.rng("policy"))),
+        other => bail!("run.algo `{other}` is not implemented"),
+    };
+    let summary = train_online(&config, agent.as_mut(), &run)?;
+    let result = match (summary.final_eval_return, summary.final_eval_std) {
+        (Some(m), Some(s)) => format!("final evaluation return {m:.2} ± {s:.2}"),
+        _ => "no evaluation was reached".into(),
+    };
+    println!(
+        "{} {} on {} after {} steps: {result}",
+        if summary.interrupted {
+            "interrupted"
+        } else {
+            "done:"
+        },
+        config.run.algo,
+        spec.id,
+        summary.steps
+    );
+    println!("run directory: {}", run.path.display());
+    println!("  metrics: {}", run.path.join("metrics.csv").display());
+    println!("  config:  {}", run.path.join("config.toml").display());
+    println!("  log:     {}", run.log_file().display());
+    Ok(())
+}
+
+fn init_log(path: &Path) -> anyhow::Result<()> {
+    let file =
+        std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
+    tracing_subscriber::fmt()
+        .with_writer(std::sync::Mutex::new(file))
+        .with_ansi(false)
+        .with_target(false)
+        .init();
+    Ok(())
+}
+
+fn cmd_env_list() -> anyhow::Result<()> {
+    println!(
+        "{:<28} {:>7} {:>7} {:>28} {:>8}",
+        "id", "obs_dim", "act_dim", "action bounds", "max_steps"
+    );
+    for entry in loop_envs::registry::entries() {
+        let env = match (entry.build)() {
+            Ok(env) => env,
+            Err(e) => {
+                println!("{:<28} unavailable: {e}", entry.id);
+                continue;
+            }
+        };
+        let spec = env.spec();
+        let (lo, hi) = (&spec.action_space.low, &spec.action_space.high);
+        let uniform = lo.iter().all(|v| *v == lo[0]) && hi.iter().all(|v| *v == hi[0]);
+        // Action spaces are float32 (as in Gymnasium): print them at that precision.
+        let f32s = |v: &[f64]| v.iter().map(|x| *x as f32).collect::<Vec<_>>();
+        let bounds = if uniform {
+            format!("[{}, {}]^{}", lo[0] as f32, hi[0] as f32, lo.len())
+        } else {
+            format!("{:?}..{:?}", f32s(lo), f32s(hi))
+        };
+        println!(
+            "{:<28} {:>7} {:>7} {:>28} {:>8}",
+            entry.id,
+            spec.obs_dim(),
+            spec.act_dim(),
+            bounds,
+            entry.max_episode_steps
+        );
+    }
+    Ok(())
+}
+
+fn cmd_env_rollout(args: RolloutArgs) -> anyhow::Result<()> {
+    let state: Array1<f64> = read_npy(&args.init_state, "float64 ('<f8')")?;
+    let actions: Array2<f32> = read_npy(&args.actions, "float32 ('<f4')")?;
+    let result = rollout(&args.env, state.as_slice().expect("contiguous"), &actions)?;
+    let mut npz = Npz::create(&args.out)?;
+    npz.add("obs", &result.obs)?;
+    npz.add("reward", &result.reward)?;
+    npz.add("terminated", &result.terminated)?;
+    npz.add("truncated", &result.truncated)?;
+    npz.finish()?;
+    println!(
+        "{}: {} steps, return {:.4}, {} terminated, {} truncated → {}",
+        args.env,
+        actions.nrows(),
+        result.reward.sum(),
+        result.terminated.iter().filter(|t| **t).count(),
+        result.truncated.iter().filter(|t| **t).count(),
+        args.out.display()
+    );
+    Ok(())
+}
+
+fn run(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {
+        Command::Train(args) => cmd_train(args),
+        Command::Env(EnvCommand::List) => cmd_env_list(),
+        Command::Env(EnvCommand::Rollout(args)) => cmd_env_rollout(args),
+        Command::Config(ConfigCommand::Show(args)) => {
+            print!("{}", resolve(&args, &[])?.to_toml());
+            Ok(())
+        }
+        Command::Config(ConfigCommand::Presets) => {
+            for (name, about, _) in PRESETS {
+                println!("{name:<18} {about}");
+            }
+            Ok(())
+        }
+    }
+}
+
+fn main() -> ExitCode {
+    match run(Cli::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            let chain: Vec<String> = e.chain().map(|c| c.to_string()).collect();
+            eprintln!("error: {}", chain.join(": "));
+            ExitCode::from(2)
+        }
+    }
+}

@@ -1,0 +1,41 @@
+//! Learners that act in the online loop. Each implements [`Agent`]; the loop in `train::online`
+//! is the same for all of them.
+
+pub mod random;
+
+pub use random::RandomAgent;
+
+use crate::error::Result;
+use crate::report::Row;
+
+/// One environment transition, as the agent sees it.
+#[derive(Debug, Clone, Copy)]
+pub struct Transition<'a> {
+    pub obs: &'a [f64],
+    pub action: &'a [f32],
+    pub reward: f64,
+    pub cost: f64,
+    pub next_obs: &'a [f64],
+    /// Terminal: no bootstrap past `next_obs`.
+    pub terminated: bool,
+    /// Cut by the time limit: bootstrap as usual.
+    pub truncated: bool,
+}
+
+/// An agent of the online loop.
+pub trait Agent {
+    /// The columns this agent adds to `metrics.csv` (after the loop's own).
+    fn metric_columns(&self) -> Vec<&'static str>;
+
+    /// The action to execute in the training environment; `step` counts environment steps so far.
+    fn act(&mut self, obs: &[f64], step: usize, action: &mut [f32]) -> Result<()>;
+
+    /// The deterministic action for evaluation.
+    fn act_eval(&mut self, obs: &[f64], action: &mut [f32]) -> Result<()>;
+
+    /// Learns from one transition (store it, update what is due).
+    fn observe(&mut self, transition: &Transition<'_>) -> Result<()>;
+
+    /// The agent's metrics since the last call (averages of losses and the like).
+    fn take_metrics(&mut self) -> Row;
+}

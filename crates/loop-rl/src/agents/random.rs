@@ -1,0 +1,53 @@
+//! A uniform-random policy: the floor every learning curve should clear, and the agent that runs
+//! the loop, evaluation and run directory before a learner exists.
+
+use rand::Rng;
+use rand_pcg::Pcg64;
+
+use super::{Agent, Transition};
+use crate::error::Result;
+use crate::report::Row;
+use loop_envs::BoxSpace;
+
+pub struct RandomAgent {
+    low: Vec<f32>,
+    high: Vec<f32>,
+    rng: Pcg64,
+}
+
+impl RandomAgent {
+    /// Samples uniformly in `action_space`, which must be bounded.
+    pub fn new(action_space: &BoxSpace, rng: Pcg64) -> Self {
+        Self {
+            low: action_space.low.iter().map(|v| *v as f32).collect(),
+            high: action_space.high.iter().map(|v| *v as f32).collect(),
+            rng,
+        }
+    }
+
+    fn sample(&mut self, action: &mut [f32]) {
+        for ((a, lo), hi) in action.iter_mut().zip(&self.low).zip(&self.high) {
+            *a = self.rng.random_range(*lo..=*hi);
+        }
+    }
+}
+
+impl Agent for RandomAgent {
+    fn metric_columns(&self) -> Vec<&'static str> {
+        Vec::new()
+    }
+    fn act(&mut self, _obs: &[f64], _step: usize, action: &mut [f32]) -> Result<()> {
+        self.sample(action);
+        Ok(())
+    }
+    fn act_eval(&mut self, _obs: &[f64], action: &mut [f32]) -> Result<()> {
+        self.sample(action);
+        Ok(())
+    }
+    fn observe(&mut self, _transition: &Transition<'_>) -> Result<()> {
+        Ok(())
+    }
+    fn take_metrics(&mut self) -> Row {
+        Row::new()
+    }
+}

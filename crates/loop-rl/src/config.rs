@@ -1,0 +1,848 @@
+//! Every hyperparameter of a run, in one typed tree. The `Default` impls are the spec's defaults
+//! (`shared/spec/LOOP.md`); presets and config files only override what they name. A config file
+//! or `--set` key that does not exist is an error naming the nearest valid key.
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+/// Errors of configuration: unknown keys, wrong types, values out of range, unknown presets.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("unknown config key `{key}`{}", suggestion.as_ref().map(|s| format!("; did you mean `{s}`?")).unwrap_or_default())]
+    UnknownKey {
+        key: String,
+        suggestion: Option<String>,
+    },
+    #[error("config key `{key}` expects {expected}, got {got}")]
+    WrongType {
+        key: String,
+        expected: String,
+        got: String,
+    },
+    #[error("invalid config value: {0}")]
+    Invalid(String),
+    #[error("`--set {0}` is not of the form section.key=value (e.g. --set planner.horizon=4)")]
+    BadOverride(String),
+    #[error("unknown preset `{name}`; known presets: {}", known.join(", "))]
+    UnknownPreset { name: String, known: Vec<String> },
+    #[error("cannot read config file {path}: {reason}")]
+    File { path: String, reason: String },
+}
+
+/// One run: what to train, on what, for how long, and every learner's hyperparameters.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Config {
+    pub run: RunConfig,
+    pub env: EnvConfig,
+    pub sac: SacConfig,
+    pub model: ModelConfig,
+    pub planner: PlannerConfig,
+    pub safe: SafeConfig,
+}
+
+/// The run's schedule.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RunConfig {
+    /// Algorithm: `random` (uniform-random policy through the same loop and evaluation).
+    pub algo: String,
+    /// Master seed; every random stream (env, buffer, planner, init) is derived from it.
+    pub seed: u64,
+    /// Environment steps to train for (after action repeat).
+    pub steps: usize,
+    /// Evaluate every this many environment steps (and at the end).
+    pub eval_every: usize,
+    /// Deterministic evaluation episodes per evaluation, on a separate environment instance.
+    pub eval_episodes: usize,
+    /// Save a checkpoint every this many environment steps (and at the end).
+    pub checkpoint_every: usize,
+    /// CPU threads for the numerical kernels.
+    pub threads: usize,
+    /// Seconds between plain progress lines when the output is not a terminal.
+    pub log_every_s: f64,
+}
+
+impl Default for RunConfig {
+    fn default() -> Self {
+        Self {
+            algo: "random".into(),
+            seed: 0,
+            steps: 10_000,
+            eval_every: 1_000,
+            eval_episodes: 5,
+            checkpoint_every: 5_000,
+            threads: 2,
+            log_every_s: 10.0,
+        }
+    }
+}
+
+/// The task.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EnvConfig {
+    /// Registry id with version (`loop-rl env list`).
+    pub id: String,
+    /// Repeat each action this many times, summing reward and cost (1: none; 5 on safety tasks).
+    pub action_repeat: usize,
+}
+
+impl Default for EnvConfig {
+    fn default() -> Self {
+        Self {
+            id: "Pendulum-v1".into(),
+            action_repeat: 1,
+        }
+    }
+}
+
+/// SAC (spec §2.2, appendix C.2).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SacConfig {
+    /// Hidden widths of the actor MLP (ReLU).
+    pub actor_hidden: Vec<usize>,
+    /// Hidden widths of each critic MLP (ReLU).
+    pub critic_hidden: Vec<usize>,
+    /// Adam learning rate of the actor (appendix: 3e-4; the reference code used 1e-3).
+    pub actor_lr: f64,
+    /// Adam learning rate of the critics.
+    pub critic_lr: f64,
+    /// Adam learning rate of log α.
+    pub alpha_lr: f64,
+    /// Minibatch size.
+    pub batch_size: usize,
+    /// Replay buffer capacity.
+    pub buffer_size: usize,
+    /// γ, the discount.
+    pub gamma: f64,
+    /// τ, the polyak factor of the target critics.
+    pub tau: f64,
+    /// Initial log α.
+    pub init_log_alpha: f64,
+    /// Learn α towards the target entropy (false: α fixed at exp(init_log_alpha)).
+    pub learn_alpha: bool,
+    /// Target entropy = −scale · |A|.
+    pub target_entropy_scale: f64,
+    /// Uniform-random actions for the first this many steps.
+    pub start_steps: usize,
+    /// Gradient steps per environment step.
+    pub updates_per_step: f64,
+    /// Lower clamp of the actor's log-std.
+    pub log_std_min: f64,
+    /// Upper clamp of the actor's log-std.
+    pub log_std_max: f64,
+}
+
+impl Default for SacConfig {
+    fn default() -> Self {
+        Self {
+            actor_hidden: vec![256, 256],
+            critic_hidden: vec![256, 256],
+            actor_lr: 3e-4,
+            critic_lr: 3e-4,
+            alpha_lr: 3e-4,
+            batch_size: 256,
+            buffer_size: 1_000_000,
+            gamma: 0.99,
+            tau: 0.005,
+            init_log_alpha: 0.0,
+            learn_alpha: true,
+            target_entropy_scale: 1.0,
+            start_steps: 1_000,
+            updates_per_step: 1.0,
+            log_std_min: -20.0,
+            log_std_max: 2.0,
+        }
+    }
+}
+
+/// The probabilistic dynamics ensemble (spec §2.3, appendix Table 2).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ModelConfig {
+    /// Members trained (the reference code trains 7).
+    pub ensemble_size: usize,
+    /// Members kept for planning, by hold-out MSE (Table 2: K = 5).
+    pub elites: usize,
+    /// Hidden widths (SiLU).
+    pub hidden: Vec<usize>,
+    /// Adam learning rate.
+    pub lr: f64,
+    /// Minibatch size per member.
+    pub batch_size: usize,
+    /// L2 weight decay per layer (hidden layers, then the output layer).
+    pub weight_decay: Vec<f64>,
+    /// Regress the reward as an extra output (false: use the task's reward function).
+    pub learn_reward: bool,
+    /// Lower bound of the log-variance (double-softplus soft clamp).
+    pub logvar_min: f64,
+    /// Upper bound of the log-variance.
+    pub logvar_max: f64,
+    /// Learn the log-variance bounds instead of keeping them fixed.
+    pub learn_logvar_bounds: bool,
+    /// Share of the buffer held out to measure the model (a fresh draw at every training call).
+    pub holdout_ratio: f64,
+    /// Cap on the hold-out rows, so the cost of measuring stays bounded.
+    pub max_holdout: usize,
+    /// Stop when no member improved its hold-out MSE by more than `improvement` for this many epochs.
+    pub patience: usize,
+    /// Relative hold-out improvement that counts (0.01 = 1 %).
+    pub improvement: f64,
+    /// Cap on epochs per training call.
+    pub max_epochs: usize,
+    /// Restore each member's best hold-out weights after training (false: the reference code).
+    pub restore_best: bool,
+    /// K_m: retrain the ensemble every this many environment steps.
+    pub train_every: usize,
+}
+
+impl Default for ModelConfig {
+    fn default() -> Self {
+        Self {
+            ensemble_size: 7,
+            elites: 5,
+            hidden: vec![200, 200, 200, 200],
+            lr: 1e-3,
+            batch_size: 256,
+            weight_decay: vec![2.5e-5, 5e-5, 7.5e-5, 7.5e-5, 1e-4],
+            learn_reward: true,
+            logvar_min: -10.0,
+            logvar_max: 0.5,
+            learn_logvar_bounds: false,
+            holdout_ratio: 0.2,
+            max_holdout: 5_000,
+            patience: 5,
+            improvement: 0.01,
+            max_epochs: 100,
+            restore_best: true,
+            train_every: 250,
+        }
+    }
+}
+
+/// Which trajectory optimiser plans.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PlannerKind {
+    /// Actor Regularized Control (Algorithm 3).
+    Arc,
+    /// Cross-entropy method (top-k elites, no actor).
+    Cem,
+    /// Model predictive path integral (Gaussian prior, no actor).
+    Mppi,
+}
+
+/// Which critic value ends an imagined trajectory.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TerminalQ {
+    /// The first critic (the reference code).
+    Q1,
+    /// The minimum of the twin critics.
+    Min,
+    /// The mean of the twin critics.
+    Mean,
+}
+
+/// How the last slot of the shifted warm start is filled.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ShiftFill {
+    /// Repeat the last action (the reference code).
+    Repeat,
+    /// Zero (mbrl-lib).
+    Zero,
+}
+
+/// Which action ARC executes during training.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TrainAction {
+    /// Draw one candidate with probability w and execute its first action (the reference code).
+    Sample,
+    /// The first action of the weighted mean μ.
+    Mean,
+}
+
+/// The planner (spec §2.4, appendix Table 3).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlannerConfig {
+    /// `arc`, `cem` or `mppi`.
+    pub kind: PlannerKind,
+    /// H, the planning horizon.
+    pub horizon: usize,
+    /// N, Gaussian candidates per iteration.
+    pub population: usize,
+    /// P, particles per candidate.
+    pub particles: usize,
+    /// Iterations of importance sampling per environment step.
+    pub iterations: usize,
+    /// β in Algorithm 3: share of candidates drawn from the actor.
+    pub actor_fraction: f64,
+    /// η, the temperature of the weights exp((R − max R)/η).
+    pub temperature: f64,
+    /// α: weight of the previous iterate's variance.
+    pub momentum: f64,
+    /// Weight of the previous iterate's mean (0: the reference code).
+    pub mean_momentum: f64,
+    /// The terminal value: `q1`, `min` or `mean`.
+    pub terminal_q: TerminalQ,
+    /// Discount the imagined rewards with γ (false: the reference code).
+    pub discount: bool,
+    /// Warm-start fill of the last slot: `repeat` or `zero`.
+    pub shift_fill: ShiftFill,
+    /// Action executed in training: `sample` or `mean`.
+    pub train_action: TrainAction,
+    /// β_pess: subtract this times the variance across members of the per-member mean return.
+    pub beta_pess: f64,
+    /// Compute only the elite members.
+    pub elites_only: bool,
+    /// CEM: candidates kept as elites per iteration.
+    pub cem_elites: usize,
+    /// σ of the Gaussian noise added to actor candidates (offline ARC).
+    pub actor_noise_std: f64,
+}
+
+impl Default for PlannerConfig {
+    fn default() -> Self {
+        Self {
+            kind: PlannerKind::Arc,
+            horizon: 3,
+            population: 100,
+            particles: 4,
+            iterations: 5,
+            actor_fraction: 0.05,
+            temperature: 1.0,
+            momentum: 0.1,
+            mean_momentum: 0.0,
+            terminal_q: TerminalQ::Q1,
+            discount: true,
+            shift_fill: ShiftFill::Repeat,
+            train_action: TrainAction::Sample,
+            beta_pess: 0.0,
+            elites_only: true,
+            cem_elites: 10,
+            actor_noise_std: 0.0,
+        }
+    }
+}
+
+/// safeARC (spec §2.7, Algorithm 4).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SafeConfig {
+    /// d0: threshold on the worst-case H-step cost of a candidate.
+    pub cost_threshold: f64,
+    /// m: fewer safe candidates than this and ARC minimises cost instead.
+    pub min_safe: usize,
+    /// Scale of the hazard penetration-depth cost on predicted observations.
+    pub cost_scale: f64,
+}
+
+impl Default for SafeConfig {
+    fn default() -> Self {
+        Self {
+            cost_threshold: 0.2,
+            min_safe: 10,
+            cost_scale: 10.0,
+        }
+    }
+}
+
+/// The algorithms `run.algo` accepts.
+pub const ALGOS: &[&str] = &["random"];
+
+/// Named partial configs: (name, what it is, TOML).
+pub const PRESETS: &[(&str, &str, &str)] = &[
+    (
+        "pendulum",
+        "Pendulum-v1, 10k steps, evaluation every 1k",
+        include_str!("../presets/pendulum.toml"),
+    ),
+    (
+        "mountaincar",
+        "MountainCarContinuous-v0, 50k steps",
+        include_str!("../presets/mountaincar.toml"),
+    ),
+    (
+        "halfcheetah",
+        "HalfCheetah-v5, 100k steps, Table 3 ARC settings",
+        include_str!("../presets/halfcheetah.toml"),
+    ),
+    (
+        "hopper",
+        "Hopper-v5, 100k steps, Table 3 ARC settings",
+        include_str!("../presets/hopper.toml"),
+    ),
+    (
+        "walker2d",
+        "Walker2d-v5, 100k steps, Table 3 ARC settings",
+        include_str!("../presets/walker2d.toml"),
+    ),
+    (
+        "ant",
+        "AntTruncatedObs-v5, 100k steps, Table 3 ARC settings",
+        include_str!("../presets/ant.toml"),
+    ),
+    (
+        "swimmer",
+        "Swimmer-v5, 100k steps, Table 3 ARC settings",
+        include_str!("../presets/swimmer.toml"),
+    ),
+    (
+        "invertedpendulum",
+        "InvertedPendulum-v5, 10k steps",
+        include_str!("../presets/invertedpendulum.toml"),
+    ),
+];
+
+/// Builds a config in layers: defaults ← preset ← file ← overrides, each checked against the schema.
+#[derive(Debug, Clone)]
+pub struct ConfigBuilder {
+    table: toml::Table,
+}
+
+impl Default for ConfigBuilder {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl ConfigBuilder {
+    pub fn new() -> Self {
+        Self { table: schema() }
+    }
+
+    /// Applies a named preset.
+    pub fn preset(self, name: &str) -> Result<Self, ConfigError> {
+        let (_, _, text) = PRESETS.iter().find(|(n, _, _)| *n == name).ok_or_else(|| {
+            ConfigError::UnknownPreset {
+                name: name.to_string(),
+                known: PRESETS.iter().map(|(n, _, _)| n.to_string()).collect(),
+            }
+        })?;
+        self.toml_str(text)
+            .map_err(|e| ConfigError::Invalid(format!("preset `{name}`: {e}")))
+    }
+
+    /// Applies a TOML file.
+    pub fn file(self, path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigError::File {
+            path: path.display().to_string(),
+            reason: e.to_string(),
+        })?;
+        self.toml_str(&text).map_err(|e| match e {
+            ConfigError::Invalid(msg) => ConfigError::File {
+                path: path.display().to_string(),
+                reason: msg,
+            },
+            other => other,
+        })
+    }
+
+    /// Applies TOML text.
+    pub fn toml_str(mut self, text: &str) -> Result<Self, ConfigError> {
+        let user: toml::Table = text
+            .parse()
+            .map_err(|e: toml::de::Error| ConfigError::Invalid(one_line(&e.to_string())))?;
+        merge(&mut self.table, user, "")?;
+        Ok(self)
+    }
+
+    /// Applies one `section.key=value` override; the value is TOML (`4`, `true`, `[1, 2]`) or else
+    /// a bare string (`cem`).
+    pub fn set(mut self, assignment: &str) -> Result<Self, ConfigError> {
+        let (path, raw) = assignment
+            .split_once('=')
+            .ok_or_else(|| ConfigError::BadOverride(assignment.to_string()))?;
+        let path = path.trim();
+        let raw = raw.trim();
+        if path.is_empty() || path.split('.').any(str::is_empty) {
+            return Err(ConfigError::BadOverride(assignment.to_string()));
+        }
+        let value = parse_value(raw);
+        let mut nested = toml::Table::new();
+        let mut keys: Vec<&str> = path.split('.').collect();
+        let last = keys.pop().expect("non-empty path");
+        let mut cursor = &mut nested;
+        for key in keys {
+            cursor = cursor
+                .entry(key)
+                .or_insert_with(|| toml::Value::Table(toml::Table::new()))
+                .as_table_mut()
+                .expect("fresh table");
+        }
+        cursor.insert(last.to_string(), value);
+        merge(&mut self.table, nested, "")?;
+        Ok(self)
+    }
+
+    /// Sets a typed value by path (used for dedicated CLI flags such as `--steps`).
+    pub fn set_value(self, path: &str, value: impl Into<toml::Value>) -> Result<Self, ConfigError> {
+        let value: toml::Value = value.into();
+        self.set(&format!("{path}={value}"))
+    }
+
+    /// The checked config.
+    pub fn build(self) -> Result<Config, ConfigError> {
+        let config: Config = self
+            .table
+            .try_into()
+            .map_err(|e: toml::de::Error| ConfigError::Invalid(one_line(&e.to_string())))?;
+        config.validate()?;
+        Ok(config)
+    }
+}
+
+fn parse_value(raw: &str) -> toml::Value {
+    format!("v = {raw}")
+        .parse::<toml::Table>()
+        .ok()
+        .and_then(|mut t| t.remove("v"))
+        .unwrap_or_else(|| toml::Value::String(raw.to_string()))
+}
+
+fn one_line(s: &str) -> String {
+    s.split_whitespace().collect::<Vec<_>>().join(" ")
+}
+
+/// The default config as a TOML table: the schema every input is checked against.
+pub fn schema() -> toml::Table {
+    toml::Table::try_from(Config::default()).expect("the default config serialises")
+}
+
+/// Every key path of the schema (`planner.horizon`, …).
+pub fn key_paths() -> Vec<String> {
+    let mut out = Vec::new();
+    for (section, table) in schema() {
+        if let toml::Value::Table(table) = table {
+            for key in table.keys() {
+                out.push(format!("{section}.{key}"));
+            }
+        }
+    }
+    out
+}
+
+fn nearest(key: &str, prefix: &str, candidates: impl Iterator<Item = String>) -> Option<String> {
+    let full = format!("{prefix}{key}");
+    let mut best: Option<(f64, String)> = None;
+    for c in candidates.chain(key_paths()) {
+        let score = strsim::normalized_damerau_levenshtein(&full, &c).max(
+            strsim::normalized_damerau_levenshtein(key, c.rsplit('.').next().unwrap_or(&c)),
+        );
+        if best.as_ref().is_none_or(|(s, _)| score > *s) {
+            best = Some((score, c));
+        }
+    }
+    best.filter(|(s, _)| *s >= 0.5).map(|(_, c)| c)
+}
+
+fn type_name(v: &toml::Value) -> &'static str {
+    match v {
+        toml::Value::String(_) => "a string",
+        toml::Value::Integer(_) => "an integer",
+        toml::Value::Float(_) => "a number",
+        toml::Value::Boolean(_) => "a boolean",
+        toml::Value::Datetime(_) => "a date",
+        toml::Value::Array(_) => "a list",
+        toml::Value::Table(_) => "a table",
+    }
+}
+
+fn describe(v: &toml::Value) -> String {
+    match v {
+        toml::Value::Table(_) => "a table".into(),
+        other => format!("{} ({other})", type_name(other)),
+    }
+}
+
+/// Merges `user` into `base` (the schema-shaped table), rejecting unknown keys and wrong types.
+fn merge(base: &mut toml::Table, user: toml::Table, prefix: &str) -> Result<(), ConfigError> {
+    for (key, value) in user {
+        let path = format!("{prefix}{key}");
+        let Some(slot) = base.get_mut(&key) else {
+            let siblings = base
+                .keys()
+                .map(|k| format!("{prefix}{k}"))
+                .collect::<Vec<_>>();
+            return Err(ConfigError::UnknownKey {
+                suggestion: nearest(&key, prefix, siblings.into_iter()),
+                key: path,
+            });
+        };
+        *slot = match (&*slot, value) {
+            (toml::Value::Table(_), toml::Value::Table(inner)) => {
+                let toml::Value::Table(t) = slot else {
+                    unreachable!()
+                };
+                merge(t, inner, &format!("{path}."))?;
+                continue;
+            }
+            (toml::Value::Float(_), toml::Value::Integer(i)) => toml::Value::Float(i as f64),
+            (toml::Value::Array(default), toml::Value::Array(items)) => {
+                let items = coerce_array(default.first(), items, &path)?;
+                toml::Value::Array(items)
+            }
+            (d, v) if std::mem::discriminant(d) == std::mem::discriminant(&v) => v,
+            (d, v) => {
+                return Err(ConfigError::WrongType {
+                    key: path,
+                    expected: type_name(d).into(),
+                    got: describe(&v),
+                });
+            }
+        };
+    }
+    Ok(())
+}
+
+fn coerce_array(
+    example: Option<&toml::Value>,
+    items: Vec<toml::Value>,
+    path: &str,
+) -> Result<Vec<toml::Value>, ConfigError> {
+    let Some(example) = example else {
+        return Ok(items);
+    };
+    items
+        .into_iter()
+        .map(|v| match (example, v) {
+            (toml::Value::Float(_), toml::Value::Integer(i)) => Ok(toml::Value::Float(i as f64)),
+            (e, v) if std::mem::discriminant(e) == std::mem::discriminant(&v) => Ok(v),
+            (e, v) => Err(ConfigError::WrongType {
+                key: path.to_string(),
+                expected: format!(
+                    "a list of {}s",
+                    &type_name(e)[type_name(e).find(' ').map_or(0, |i| i + 1)..]
+                ),
+                got: format!("an element that is {}", describe(&v)),
+            }),
+        })
+        .collect()
+}
+
+impl Config {
+    /// Range checks that the types alone do not express.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let bad = |msg: String| Err(ConfigError::Invalid(msg));
+        let r = &self.run;
+        if !ALGOS.contains(&r.algo.as_str()) {
+            return bad(format!(
+                "run.algo = `{}` is not an algorithm; known: {}",
+                r.algo,
+                ALGOS.join(", ")
+            ));
+        }
+        for (key, v) in [
+            ("run.steps", r.steps),
+            ("run.eval_every", r.eval_every),
+            ("run.eval_episodes", r.eval_episodes),
+            ("run.checkpoint_every", r.checkpoint_every),
+            ("run.threads", r.threads),
+            ("env.action_repeat", self.env.action_repeat),
+            ("sac.batch_size", self.sac.batch_size),
+            ("sac.buffer_size", self.sac.buffer_size),
+            ("model.ensemble_size", self.model.ensemble_size),
+            ("model.elites", self.model.elites),
+            ("model.batch_size", self.model.batch_size),
+            ("model.max_epochs", self.model.max_epochs),
+            ("model.train_every", self.model.train_every),
+            ("planner.horizon", self.planner.horizon),
+            ("planner.population", self.planner.population),
+            ("planner.particles", self.planner.particles),
+            ("planner.iterations", self.planner.iterations),
+            ("planner.cem_elites", self.planner.cem_elites),
+        ] {
+            if v == 0 {
+                return bad(format!("{key} must be at least 1"));
+            }
+        }
+        if !(r.log_every_s.is_finite() && r.log_every_s > 0.0) {
+            return bad("run.log_every_s must be a positive number of seconds".into());
+        }
+        if self.model.elites > self.model.ensemble_size {
+            return bad(format!(
+                "model.elites ({}) cannot exceed model.ensemble_size ({})",
+                self.model.elites, self.model.ensemble_size
+            ));
+        }
+        if self.model.weight_decay.len() != self.model.hidden.len() + 1 {
+            return bad(format!(
+                "model.weight_decay needs one value per layer: {} hidden layers + the output = {}, got {}",
+                self.model.hidden.len(),
+                self.model.hidden.len() + 1,
+                self.model.weight_decay.len()
+            ));
+        }
+        if self.model.logvar_min >= self.model.logvar_max {
+            return bad("model.logvar_min must be below model.logvar_max".into());
+        }
+        if self.planner.cem_elites > self.planner.population {
+            return bad("planner.cem_elites cannot exceed planner.population".into());
+        }
+        for (key, v, lo, hi) in [
+            (
+                "planner.actor_fraction",
+                self.planner.actor_fraction,
+                0.0,
+                1.0,
+            ),
+            ("planner.momentum", self.planner.momentum, 0.0, 1.0),
+            (
+                "planner.mean_momentum",
+                self.planner.mean_momentum,
+                0.0,
+                1.0,
+            ),
+            ("model.holdout_ratio", self.model.holdout_ratio, 0.0, 0.9),
+            ("sac.gamma", self.sac.gamma, 0.0, 1.0),
+            ("sac.tau", self.sac.tau, 0.0, 1.0),
+        ] {
+            if !(lo..=hi).contains(&v) {
+                return bad(format!("{key} = {v} must lie in [{lo}, {hi}]"));
+            }
+        }
+        for (key, v) in [
+            ("planner.temperature", self.planner.temperature),
+            ("sac.actor_lr", self.sac.actor_lr),
+            ("sac.critic_lr", self.sac.critic_lr),
+            ("sac.alpha_lr", self.sac.alpha_lr),
+            ("model.lr", self.model.lr),
+            ("sac.updates_per_step", self.sac.updates_per_step),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return bad(format!("{key} = {v} must be a positive number"));
+            }
+        }
+        for (key, v) in [
+            ("planner.beta_pess", self.planner.beta_pess),
+            ("planner.actor_noise_std", self.planner.actor_noise_std),
+            ("safe.cost_scale", self.safe.cost_scale),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return bad(format!("{key} = {v} must be a non-negative number"));
+            }
+        }
+        if self.sac.log_std_min >= self.sac.log_std_max {
+            return bad("sac.log_std_min must be below sac.log_std_max".into());
+        }
+        if self.sac.actor_hidden.contains(&0)
+            || self.sac.critic_hidden.contains(&0)
+            || self.model.hidden.contains(&0)
+        {
+            return bad("hidden layer widths must be at least 1".into());
+        }
+        Ok(())
+    }
+
+    /// The config as TOML text (the file written into every run directory).
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).expect("config serialises")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_are_the_spec() {
+        let c = Config::default();
+        c.validate().unwrap();
+        // Appendix Table 3 (online ARC).
+        let p = &c.planner;
+        assert_eq!(
+            (p.horizon, p.population, p.particles, p.iterations),
+            (3, 100, 4, 5)
+        );
+        assert_eq!(
+            (p.actor_fraction, p.temperature, p.momentum),
+            (0.05, 1.0, 0.1)
+        );
+        assert_eq!(p.kind, PlannerKind::Arc);
+        assert_eq!(p.terminal_q, TerminalQ::Q1);
+        assert!(p.discount && p.elites_only);
+        assert_eq!(
+            (p.shift_fill, p.train_action),
+            (ShiftFill::Repeat, TrainAction::Sample)
+        );
+        assert_eq!((p.mean_momentum, p.beta_pess), (0.0, 0.0));
+        // Table 2 and spec §2.3 (ensemble).
+        let m = &c.model;
+        assert_eq!((m.ensemble_size, m.elites, m.train_every), (7, 5, 250));
+        assert_eq!(m.hidden, vec![200; 4]);
+        assert_eq!((m.lr, m.batch_size), (1e-3, 256));
+        assert_eq!(m.weight_decay, vec![2.5e-5, 5e-5, 7.5e-5, 7.5e-5, 1e-4]);
+        assert_eq!((m.logvar_min, m.logvar_max), (-10.0, 0.5));
+        assert_eq!((m.holdout_ratio, m.max_holdout, m.patience), (0.2, 5000, 5));
+        assert!(m.restore_best && m.learn_reward);
+        // Appendix C.2 (SAC).
+        let s = &c.sac;
+        assert_eq!((s.actor_lr, s.critic_lr, s.batch_size), (3e-4, 3e-4, 256));
+        assert_eq!(
+            (s.gamma, s.tau, s.buffer_size, s.start_steps),
+            (0.99, 0.005, 1_000_000, 1000)
+        );
+        assert_eq!((s.log_std_min, s.log_std_max), (-20.0, 2.0));
+        // Spec §2.7 (safeLOOP).
+        assert_eq!((c.safe.cost_threshold, c.safe.min_safe), (0.2, 10));
+    }
+
+    #[test]
+    fn every_preset_builds() {
+        for (name, _, _) in PRESETS {
+            let c = ConfigBuilder::new().preset(name).unwrap().build().unwrap();
+            assert!(!c.env.id.is_empty(), "{name}");
+        }
+    }
+
+    #[test]
+    fn resolved_config_round_trips() {
+        let c = ConfigBuilder::new()
+            .preset("hopper")
+            .unwrap()
+            .set("planner.kind=cem")
+            .unwrap()
+            .set("model.hidden=[64, 64]")
+            .unwrap()
+            .set("model.weight_decay=[1e-4, 1e-4, 1e-4]")
+            .unwrap()
+            .build()
+            .unwrap();
+        assert_eq!(c.planner.kind, PlannerKind::Cem);
+        let again = ConfigBuilder::new()
+            .toml_str(&c.to_toml())
+            .unwrap()
+            .build()
+            .unwrap();
+        assert_eq!(again, c);
+    }
+
+    #[test]
+    fn every_key_is_reachable_by_set() {
+        // Each schema key accepts its own default through `--set`.
+        let schema = schema();
+        for path in key_paths() {
+            let (section, key) = path.split_once('.').unwrap();
+            let value = schema[section][key].clone();
+            ConfigBuilder::new()
+                .set(&format!("{path}={value}"))
+                .unwrap_or_else(|e| panic!("{path}: {e}"))
+                .build()
+                .unwrap();
+        }
+    }
+
+    #[test]
+    fn list_elements_are_type_checked() {
+        let err = ConfigBuilder::new()
+            .set("model.hidden=[200, \"x\"]")
+            .unwrap_err();
+        assert!(err.to_string().contains("model.hidden"), "{err}");
+    }
+}

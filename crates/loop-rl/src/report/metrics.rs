@@ -1,0 +1,174 @@
+//! Metrics sinks: one row per evaluation, written to `metrics.csv` and `metrics.jsonl` and flushed
+//! as written, so an interrupted run loses nothing it has logged. Columns are fixed when the file
+//! is created; the first four are always `step,eval_return,eval_return_std,wall_s`.
+
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::Path;
+
+/// The columns every metrics file starts with.
+pub const LEADING_COLUMNS: [&str; 4] = ["step", "eval_return", "eval_return_std", "wall_s"];
+
+/// One row: named values; a column missing from a row is written empty (CSV) / null (JSON).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Row {
+    values: Vec<(String, f64)>,
+}
+
+impl Row {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Sets `name` (replacing an earlier value of the same name).
+    pub fn set(&mut self, name: &str, value: f64) -> &mut Self {
+        match self.values.iter_mut().find(|(n, _)| n == name) {
+            Some(slot) => slot.1 = value,
+            None => self.values.push((name.to_string(), value)),
+        }
+        self
+    }
+
+    pub fn get(&self, name: &str) -> Option<f64> {
+        self.values.iter().find(|(n, _)| n == name).map(|(_, v)| *v)
+    }
+
+    pub fn extend(&mut self, other: &Row) {
+        for (n, v) in &other.values {
+            self.set(n, *v);
+        }
+    }
+}
+
+/// Writes rows to `metrics.csv` and `metrics.jsonl` in a run directory.
+pub struct MetricsWriter {
+    columns: Vec<String>,
+    /// Constant string columns written at the end of each row (e.g. the task id).
+    tags: Vec<(String, String)>,
+    csv: BufWriter<File>,
+    jsonl: BufWriter<File>,
+}
+
+impl MetricsWriter {
+    /// Creates both files with the given columns after the leading four, then the tag columns.
+    pub fn create(
+        dir: &Path,
+        extra_columns: &[&str],
+        tags: &[(&str, &str)],
+    ) -> std::io::Result<Self> {
+        let mut columns: Vec<String> = LEADING_COLUMNS.iter().map(|c| c.to_string()).collect();
+        for c in extra_columns {
+            if !columns.iter().any(|x| x == c) {
+                columns.push(c.to_string());
+            }
+        }
+        let tags: Vec<(String, String)> = tags
+            .iter()
+            .map(|(k, v)| (k.to_string(), v.to_string()))
+            .collect();
+        let mut csv = BufWriter::new(File::create(dir.join("metrics.csv"))?);
+        let header: Vec<&str> = columns
+            .iter()
+            .map(String::as_str)
+            .chain(tags.iter().map(|(k, _)| k.as_str()))
+            .collect();
+        writeln!(csv, "{}", header.join(","))?;
+        csv.flush()?;
+        let jsonl = BufWriter::new(File::create(dir.join("metrics.jsonl"))?);
+        Ok(Self {
+            columns,
+            tags,
+            csv,
+            jsonl,
+        })
+    }
+
+    pub fn columns(&self) -> &[String] {
+        &self.columns
+    }
+
+    /// Appends a row to both files and flushes them. Values of columns not declared at creation
+    /// are an error (a programming error in the caller, reported rather than dropped).
+    pub fn write(&mut self, row: &Row) -> std::io::Result<()> {
+        if let Some((name, _)) = row
+            .values
+            .iter()
+            .find(|(n, _)| !self.columns.iter().any(|c| c == n))
+        {
+            return Err(std::io::Error::other(format!(
+                "metric `{name}` is not a column of metrics.csv"
+            )));
+        }
+        let mut cells = Vec::with_capacity(self.columns.len() + self.tags.len());
+        let mut json = serde_json::Map::new();
+        for c in &self.columns {
+            let v = row.get(c);
+            cells.push(v.map(format_csv).unwrap_or_default());
+            json.insert(
+                c.clone(),
+                v.and_then(serde_json::Number::from_f64)
+                    .map(|n| {
+                        if c == "step" {
+                            serde_json::Value::from(v.unwrap_or(0.0) as u64)
+                        } else {
+                            serde_json::Value::Number(n)
+                        }
+                    })
+                    .unwrap_or(serde_json::Value::Null),
+            );
+        }
+        for (k, v) in &self.tags {
+            cells.push(v.clone());
+            json.insert(k.clone(), serde_json::Value::String(v.clone()));
+        }
+        writeln!(self.csv, "{}", cells.join(","))?;
+        self.csv.flush()?;
+        writeln!(self.jsonl, "{}", serde_json::Value::Object(json))?;
+        self.jsonl.flush()
+    }
+}
+
+/// Integers print without a fraction; other values with full precision (round-trip exact).
+fn format_csv(v: f64) -> String {
+    if v.is_finite() && v.fract() == 0.0 && v.abs() < 1e15 {
+        format!("{}", v as i64)
+    } else {
+        format!("{v}")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rows_go_to_both_files_in_column_order() {
+        let dir = std::env::temp_dir().join(format!("loop-rl-metrics-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let mut w = MetricsWriter::create(&dir, &["q_loss"], &[("env", "Pendulum-v1")]).unwrap();
+        let mut row = Row::new();
+        row.set("step", 1000.0)
+            .set("eval_return", -1234.5)
+            .set("wall_s", 2.25);
+        w.write(&row).unwrap();
+        let csv = std::fs::read_to_string(dir.join("metrics.csv")).unwrap();
+        assert_eq!(
+            csv,
+            "step,eval_return,eval_return_std,wall_s,q_loss,env\n1000,-1234.5,,2.25,,Pendulum-v1\n"
+        );
+        let json: serde_json::Value = serde_json::from_str(
+            std::fs::read_to_string(dir.join("metrics.jsonl"))
+                .unwrap()
+                .trim(),
+        )
+        .unwrap();
+        assert_eq!(json["step"], 1000);
+        assert_eq!(json["eval_return"], -1234.5);
+        assert!(json["q_loss"].is_null());
+        assert_eq!(json["env"], "Pendulum-v1");
+        let mut stray = Row::new();
+        stray.set("unknown", 1.0);
+        assert!(w.write(&stray).is_err());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}

@@ -1,0 +1,77 @@
+//! Evaluation: whole episodes with a deterministic policy on an environment instance of its own.
+//! Every evaluation of a run uses the same episode seeds, so learning curves compare like with like.
+
+use loop_envs::Env;
+
+use crate::error::{Error, Result};
+
+/// Returns, lengths and costs of the evaluated episodes.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EvalResult {
+    pub returns: Vec<f64>,
+    pub lengths: Vec<usize>,
+    pub costs: Vec<f64>,
+}
+
+impl EvalResult {
+    pub fn mean_return(&self) -> f64 {
+        mean(&self.returns)
+    }
+    /// Population standard deviation (numpy's default), as SB3 and CleanRL report it.
+    pub fn std_return(&self) -> f64 {
+        let m = self.mean_return();
+        (self.returns.iter().map(|r| (r - m).powi(2)).sum::<f64>() / self.returns.len() as f64)
+            .sqrt()
+    }
+    pub fn mean_length(&self) -> f64 {
+        mean(&self.lengths.iter().map(|l| *l as f64).collect::<Vec<_>>())
+    }
+    pub fn mean_cost(&self) -> f64 {
+        mean(&self.costs)
+    }
+}
+
+fn mean(v: &[f64]) -> f64 {
+    v.iter().sum::<f64>() / v.len() as f64
+}
+
+/// Runs `episodes` episodes, episode k reset with seed `seed + k`. The environment must end its
+/// episodes (registry tasks carry a time limit).
+pub fn evaluate(
+    env: &mut dyn Env,
+    episodes: usize,
+    seed: u64,
+    mut policy: impl FnMut(&[f64], &mut [f32]) -> Result<()>,
+) -> Result<EvalResult> {
+    let limit = env.spec().max_episode_steps.ok_or_else(|| {
+        Error::Input(format!(
+            "{} has no time limit; evaluation needs episodes that end",
+            env.spec().id
+        ))
+    })?;
+    let mut action = vec![0f32; env.spec().act_dim()];
+    let mut result = EvalResult {
+        returns: Vec::with_capacity(episodes),
+        lengths: Vec::with_capacity(episodes),
+        costs: Vec::with_capacity(episodes),
+    };
+    for k in 0..episodes {
+        let mut obs = env.reset(Some(seed.wrapping_add(k as u64)));
+        let (mut ret, mut cost, mut len) = (0.0, 0.0, 0);
+        loop {
+            policy(&obs, &mut action)?;
+            let step = env.step(&action);
+            ret += step.reward;
+            cost += step.cost;
+            len += 1;
+            if step.terminated || step.truncated || len >= limit {
+                break;
+            }
+            obs = step.obs;
+        }
+        result.returns.push(ret);
+        result.lengths.push(len);
+        result.costs.push(cost);
+    }
+    Ok(result)
+}

@@ -1,0 +1,24 @@
+//! Training loops and evaluation. `online` reads like Algorithm 1: act, store, learn, evaluate.
+
+pub mod eval;
+pub mod online;
+pub mod progress;
+pub mod run_dir;
+
+pub use eval::{EvalResult, evaluate};
+pub use online::{Summary, build_env, train_online};
+pub use run_dir::RunDir;
+
+use std::sync::atomic::{AtomicBool, Ordering};
+
+static INTERRUPTED: AtomicBool = AtomicBool::new(false);
+
+/// Asks running loops to stop at the next step boundary (Ctrl-C handler).
+pub fn request_stop() {
+    INTERRUPTED.store(true, Ordering::SeqCst);
+}
+
+/// Whether a stop was requested.
+pub fn stop_requested() -> bool {
+    INTERRUPTED.load(Ordering::SeqCst)
+}
