@@ -4,7 +4,9 @@ use std::fs::File;
 use std::path::Path;
 
 use ndarray::{Array, Dimension};
-use ndarray_npy::{NpzWriter, ReadNpyError, ReadableElement, WritableElement};
+use ndarray_npy::{
+    NpzReader, NpzWriter, ReadNpyError, ReadNpzError, ReadableElement, WritableElement,
+};
 
 use crate::error::{Error, IoContext, Result};
 
@@ -60,5 +62,60 @@ impl Npz {
             .finish()
             .map(|_| ())
             .map_err(|e| Error::Input(format!("{}: {e}", self.path.display())))
+    }
+}
+
+/// An `.npz` file open for reading; `get` names the file and the array in its errors.
+pub struct NpzFile {
+    reader: NpzReader<File>,
+    path: std::path::PathBuf,
+}
+
+/// Opens an `.npz` file.
+pub fn read_npz(path: &Path) -> Result<NpzFile> {
+    let file = File::open(path)
+        .map_err(|e| Error::Input(format!("cannot open {}: {e}", path.display())))?;
+    let reader = NpzReader::new(file).map_err(|e| {
+        Error::Input(format!(
+            "{}: not a readable .npz file ({e})",
+            path.display()
+        ))
+    })?;
+    Ok(NpzFile {
+        reader,
+        path: path.to_path_buf(),
+    })
+}
+
+impl NpzFile {
+    /// The names of the arrays in the file.
+    pub fn names(&mut self) -> Result<Vec<String>> {
+        self.reader
+            .names()
+            .map_err(|e| Error::Input(format!("{}: {e}", self.path.display())))
+    }
+
+    /// Reads array `name` (numpy writes it as `name.npy` inside the archive).
+    pub fn get<A: ReadableElement, D: Dimension>(&mut self, name: &str) -> Result<Array<A, D>> {
+        let result = self.reader.by_name(name).or_else(|e| match e {
+            ReadNpzError::Zip(_) => self.reader.by_name(&format!("{name}.npy")),
+            other => Err(other),
+        });
+        result.map_err(|e| {
+            let what = match e {
+                ReadNpzError::Zip(_) => {
+                    let known = self.reader.names().unwrap_or_default().join(", ");
+                    format!("no array `{name}` (it holds: {known})")
+                }
+                ReadNpzError::Npy(ReadNpyError::WrongDescriptor(d)) => {
+                    format!("array `{name}` has the wrong dtype ({d})")
+                }
+                ReadNpzError::Npy(ReadNpyError::WrongNdim(_, found)) => {
+                    format!("array `{name}` has the wrong number of dimensions ({found})")
+                }
+                other => format!("array `{name}`: {other}"),
+            };
+            Error::Input(format!("{}: {what}", self.path.display()))
+        })
     }
 }

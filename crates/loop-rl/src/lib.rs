@@ -4,6 +4,7 @@
 //! evaluation and reports. Environments live in `loop-envs`, networks in `loop-nn`.
 
 pub mod agents;
+pub mod buffer;
 pub mod config;
 pub mod error;
 pub mod io;

@@ -7,12 +7,14 @@ use anyhow::{Context, bail};
 use clap::{Args, Parser, Subcommand};
 use ndarray::{Array1, Array2};
 
-use loop_rl::agents::{Agent, RandomAgent};
+use loop_rl::agents;
 use loop_rl::config::{Config, ConfigBuilder, PRESETS};
 use loop_rl::io::{Npz, read_npy};
 use loop_rl::rollout::rollout;
 use loop_rl::seeding::Seeds;
-use loop_rl::train::{self, RunDir, build_env, run_dir, train_online};
+use loop_rl::train::{
+    self, Resume, RunDir, build_env, checkpoint, evaluate, run_dir, train_online,
+};
 
 /// LOOP — Learning Off-Policy with Online Planning (Sikchi, Zhou, Held; CoRL 2021).
 #[derive(Parser)]
@@ -29,9 +31,24 @@ enum Command {
     /// Inspect and roll out environments.
     #[command(subcommand)]
     Env(EnvCommand),
+    /// Evaluate the latest checkpoint of a run with deterministic episodes.
+    Eval(EvalArgs),
     /// Show the resolved configuration, or the presets.
     #[command(subcommand)]
     Config(ConfigCommand),
+}
+
+#[derive(Args)]
+struct EvalArgs {
+    /// The run directory.
+    #[arg(long, value_name = "DIR")]
+    run: PathBuf,
+    /// Episodes [default: the run's run.eval_episodes].
+    #[arg(long)]
+    episodes: Option<usize>,
+    /// Seed of the first episode (episode k uses seed + k) [default: the run's evaluation seed].
+    #[arg(long)]
+    seed: Option<u64>,
 }
 
 /// The layers that make a config: defaults ← preset ← file ← flags ← `--set`.
@@ -56,15 +73,21 @@ struct TrainArgs {
     /// Task id (env.id), e.g. Pendulum-v1 (`loop-rl env list`).
     #[arg(long)]
     env: Option<String>,
-    /// Environment steps (run.steps).
+    /// Environment steps (run.steps); with --resume, the new total.
     #[arg(long)]
     steps: Option<usize>,
     /// Master seed (run.seed).
     #[arg(long)]
     seed: Option<u64>,
     /// Run directory [default: runs/<task>/<algo>/<seed>-<timestamp>].
-    #[arg(long, value_name = "DIR")]
+    #[arg(long, value_name = "DIR", conflicts_with = "resume")]
     out: Option<PathBuf>,
+    /// Continue the run in DIR from its latest checkpoint, with its own config.
+    #[arg(long, value_name = "DIR", conflicts_with_all = ["algo", "env", "seed", "preset", "config", "overrides"])]
+    resume: Option<PathBuf>,
+    /// With --resume: start with an empty replay buffer instead of the saved one.
+    #[arg(long, requires = "resume")]
+    no_buffer: bool,
     #[command(flatten)]
     config: ConfigArgs,
 }
@@ -119,27 +142,58 @@ fn resolve(args: &ConfigArgs, flags: &[(&str, toml::Value)]) -> anyhow::Result<C
 }
 
 fn cmd_train(args: TrainArgs) -> anyhow::Result<()> {
-    let mut flags: Vec<(&str, toml::Value)> = Vec::new();
-    if let Some(algo) = &args.algo {
-        flags.push(("run.algo", algo.clone().into()));
-    }
-    if let Some(env) = &args.env {
-        flags.push(("env.id", env.clone().into()));
-    }
-    if let Some(steps) = args.steps {
-        flags.push(("run.steps", (steps as i64).into()));
-    }
-    if let Some(seed) = args.seed {
-        flags.push(("run.seed", (seed as i64).into()));
-    }
-    let config = resolve(&args.config, &flags)?;
-    // Build the task first: an unknown id fails before anything is written.
-    let env = build_env(&config)?;
-    let spec = env.spec().clone();
-    let out = args.out.unwrap_or_else(|| run_dir::default_path(&config));
-    let run = RunDir::create(&out, &config, &spec.source)?;
+    let (config, run, resume) = match &args.resume {
+        Some(dir) => {
+            let (run, mut config) = RunDir::open(dir)?;
+            if let Some(steps) = args.steps {
+                config.run.steps = steps;
+                config.validate()?;
+            }
+            let (checkpoint, state) = checkpoint::latest(dir)?;
+            if state.step >= config.run.steps {
+                bail!(
+                    "{} already reached {} steps; pass --steps N with a larger total to train on",
+                    dir.display(),
+                    state.step
+                );
+            }
+            let resume = Resume {
+                checkpoint,
+                state,
+                with_buffer: !args.no_buffer,
+            };
+            (config, run, Some(resume))
+        }
+        None => {
+            let mut flags: Vec<(&str, toml::Value)> = Vec::new();
+            if let Some(algo) = &args.algo {
+                flags.push(("run.algo", algo.clone().into()));
+            }
+            if let Some(env) = &args.env {
+                flags.push(("env.id", env.clone().into()));
+            }
+            if let Some(steps) = args.steps {
+                flags.push(("run.steps", (steps as i64).into()));
+            }
+            if let Some(seed) = args.seed {
+                flags.push(("run.seed", (seed as i64).into()));
+            }
+            let config = resolve(&args.config, &flags)?;
+            // Build the task and the agent first: bad input fails before anything is written.
+            let env = build_env(&config)?;
+            agents::build(&config, env.spec())?;
+            let out = args
+                .out
+                .clone()
+                .unwrap_or_else(|| run_dir::default_path(&config));
+            let run = RunDir::create(&out, &config, &env.spec().source)?;
+            (config, run, None)
+        }
+    };
+    let spec = build_env(&config)?.spec().clone();
+    let mut agent = agents::build(&config, &spec)?;
     init_log(&run.log_file())?;
-    // First Ctrl-C: stop at the next step boundary with everything logged; second: exit now.
+    // First Ctrl-C: stop at the next step boundary and checkpoint; second: exit now.
     ctrlc::set_handler(|| {
         if train::stop_requested() {
             std::process::exit(130);
@@ -148,20 +202,15 @@ fn cmd_train(args: TrainArgs) -> anyhow::Result<()> {
     })
     .context("installing the Ctrl-C handler")?;
 
-    let seeds = Seeds::new(config.run.seed);
-    let mut agent: Box<dyn Agent> = match config.run.algo.as_str() {
-        "random" => Box::new(RandomAgent::new(&spec.action_space, seeds.rng("policy"))),
-        other => bail!("run.algo `{other}` is not implemented"),
-    };
-    let summary = train_online(&config, agent.as_mut(), &run)?;
+    let summary = train_online(&config, agent.as_mut(), &run, resume, &train::INTERRUPTED)?;
     let result = match (summary.final_eval_return, summary.final_eval_std) {
         (Some(m), Some(s)) => format!("final evaluation return {m:.2} ± {s:.2}"),
-        _ => "no evaluation was reached".into(),
+        _ => "no evaluation in this session".into(),
     };
     println!(
         "{} {} on {} after {} steps: {result}",
         if summary.interrupted {
-            "interrupted"
+            "interrupted:"
         } else {
             "done:"
         },
@@ -170,9 +219,46 @@ fn cmd_train(args: TrainArgs) -> anyhow::Result<()> {
         summary.steps
     );
     println!("run directory: {}", run.path.display());
-    println!("  metrics: {}", run.path.join("metrics.csv").display());
-    println!("  config:  {}", run.path.join("config.toml").display());
-    println!("  log:     {}", run.log_file().display());
+    println!("  metrics:    {}", run.path.join("metrics.csv").display());
+    println!("  config:     {}", run.path.join("config.toml").display());
+    println!("  log:        {}", run.log_file().display());
+    if let Some(ckpt) = &summary.checkpoint {
+        println!("  checkpoint: {}", ckpt.display());
+    }
+    if summary.interrupted {
+        println!("resume with: loop-rl train --resume {}", run.path.display());
+        std::process::exit(130);
+    }
+    Ok(())
+}
+
+fn cmd_eval(args: EvalArgs) -> anyhow::Result<()> {
+    let (_run, config) = RunDir::open(&args.run)?;
+    let (checkpoint, state) = checkpoint::latest(&args.run)?;
+    let mut env = build_env(&config)?;
+    let mut agent = agents::build(&config, env.spec())?;
+    agent.load(&checkpoint, false)?;
+    let episodes = args.episodes.unwrap_or(config.run.eval_episodes);
+    if episodes == 0 {
+        bail!("--episodes must be at least 1");
+    }
+    let seed = args
+        .seed
+        .unwrap_or_else(|| Seeds::new(config.run.seed).seed("eval"));
+    let result = evaluate(env.as_mut(), episodes, seed, |o, a| agent.act_eval(o, a))?;
+    println!(
+        "{} on {} at step {} ({}): return {:.2} ± {:.2} over {episodes} episodes, mean length {:.1}",
+        config.run.algo,
+        config.env.id,
+        state.step,
+        checkpoint.display(),
+        result.mean_return(),
+        result.std_return(),
+        result.mean_length()
+    );
+    for (k, (r, l)) in result.returns.iter().zip(&result.lengths).enumerate() {
+        println!("  episode {k}: return {r:.2}, length {l}");
+    }
     Ok(())
 }
 
@@ -247,6 +333,7 @@ fn cmd_env_rollout(args: RolloutArgs) -> anyhow::Result<()> {
 fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Train(args) => cmd_train(args),
+        Command::Eval(args) => cmd_eval(args),
         Command::Env(EnvCommand::List) => cmd_env_list(),
         Command::Env(EnvCommand::Rollout(args)) => cmd_env_rollout(args),
         Command::Config(ConfigCommand::Show(args)) => {

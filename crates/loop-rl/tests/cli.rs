@@ -391,3 +391,79 @@ fn config_layers_apply_in_order() {
     );
     assert_eq!(c.planner.horizon, 3, "untouched keys keep the spec default");
 }
+
+#[test]
+fn eval_and_resume_from_the_cli() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("run");
+    let d = dir.to_str().unwrap();
+    assert!(
+        train(
+            &dir,
+            &[
+                "--steps",
+                "600",
+                "--set",
+                "run.eval_every=300",
+                "--set",
+                "run.eval_episodes=1"
+            ]
+        )
+        .status
+        .success()
+    );
+    let out = run(&["eval", "--run", d, "--episodes", "3"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert!(
+        text.contains("at step 600") && text.contains("over 3 episodes"),
+        "{text}"
+    );
+    assert_eq!(
+        text.lines()
+            .filter(|l| l.trim_start().starts_with("episode"))
+            .count(),
+        3
+    );
+
+    // A finished run needs a larger total; then it continues and appends rows.
+    assert_user_error(&run(&["train", "--resume", d]), "already reached 600 steps");
+    let out = run(&["train", "--resume", d, "--steps", "900"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let csv = std::fs::read_to_string(dir.join("metrics.csv")).unwrap();
+    let steps: Vec<&str> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').next().unwrap())
+        .collect();
+    assert_eq!(steps, ["300", "600", "900"]);
+
+    let empty = tmp.path().join("empty");
+    std::fs::create_dir_all(&empty).unwrap();
+    assert_user_error(
+        &run(&["train", "--resume", empty.to_str().unwrap()]),
+        "is not a loop-rl run directory",
+    );
+    assert_user_error(
+        &run(&["eval", "--run", empty.to_str().unwrap()]),
+        "is not a loop-rl run directory",
+    );
+    assert_user_error(
+        &run(&["eval", "--run", d, "--episodes", "0"]),
+        "--episodes must be at least 1",
+    );
+    let out = run(&["train", "--resume", d, "--env", "Pendulum-v1"]);
+    assert_eq!(
+        out.status.code(),
+        Some(2),
+        "--resume takes the run's own config"
+    );
+}

@@ -5,8 +5,27 @@ pub mod random;
 
 pub use random::RandomAgent;
 
-use crate::error::Result;
+use std::path::Path;
+
+use crate::config::Config;
+use crate::error::{Error, Result};
 use crate::report::Row;
+use crate::seeding::Seeds;
+use loop_envs::EnvSpec;
+
+/// The agent that `config.run.algo` names, for a task of this spec.
+pub fn build(config: &Config, spec: &EnvSpec) -> Result<Box<dyn Agent>> {
+    let seeds = Seeds::new(config.run.seed);
+    match config.run.algo.as_str() {
+        "random" => Ok(Box::new(RandomAgent::new(
+            &spec.action_space,
+            seeds.rng("policy"),
+        ))),
+        other => Err(Error::Input(format!(
+            "run.algo `{other}` is not implemented"
+        ))),
+    }
+}
 
 /// One environment transition, as the agent sees it.
 #[derive(Debug, Clone, Copy)]
@@ -38,4 +57,11 @@ pub trait Agent {
 
     /// The agent's metrics since the last call (averages of losses and the like).
     fn take_metrics(&mut self) -> Row;
+
+    /// Writes everything needed to continue training into `dir` (networks, optimiser moments,
+    /// random streams; the replay buffer when `with_buffer`).
+    fn save(&self, dir: &Path, with_buffer: bool) -> Result<()>;
+
+    /// Restores what [`Agent::save`] wrote.
+    fn load(&mut self, dir: &Path, with_buffer: bool) -> Result<()>;
 }

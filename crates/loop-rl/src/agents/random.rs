@@ -1,12 +1,15 @@
 //! A uniform-random policy: the floor every learning curve should clear, and the agent that runs
 //! the loop, evaluation and run directory before a learner exists.
 
+use std::path::Path;
+
 use rand::Rng;
 use rand_pcg::Pcg64;
 
 use super::{Agent, Transition};
 use crate::error::Result;
 use crate::report::Row;
+use crate::train::checkpoint::{read_json, write_json};
 use loop_envs::BoxSpace;
 
 pub struct RandomAgent {
@@ -49,5 +52,12 @@ impl Agent for RandomAgent {
     }
     fn take_metrics(&mut self) -> Row {
         Row::new()
+    }
+    fn save(&self, dir: &Path, _with_buffer: bool) -> Result<()> {
+        write_json(&dir.join("random_agent.json"), &self.rng)
+    }
+    fn load(&mut self, dir: &Path, _with_buffer: bool) -> Result<()> {
+        self.rng = read_json(&dir.join("random_agent.json"))?;
+        Ok(())
     }
 }

@@ -47,6 +47,7 @@ pub struct MetricsWriter {
     tags: Vec<(String, String)>,
     csv: BufWriter<File>,
     jsonl: BufWriter<File>,
+    rows: usize,
 }
 
 impl MetricsWriter {
@@ -56,23 +57,9 @@ impl MetricsWriter {
         extra_columns: &[&str],
         tags: &[(&str, &str)],
     ) -> std::io::Result<Self> {
-        let mut columns: Vec<String> = LEADING_COLUMNS.iter().map(|c| c.to_string()).collect();
-        for c in extra_columns {
-            if !columns.iter().any(|x| x == c) {
-                columns.push(c.to_string());
-            }
-        }
-        let tags: Vec<(String, String)> = tags
-            .iter()
-            .map(|(k, v)| (k.to_string(), v.to_string()))
-            .collect();
+        let (columns, tags) = Self::layout(extra_columns, tags);
         let mut csv = BufWriter::new(File::create(dir.join("metrics.csv"))?);
-        let header: Vec<&str> = columns
-            .iter()
-            .map(String::as_str)
-            .chain(tags.iter().map(|(k, _)| k.as_str()))
-            .collect();
-        writeln!(csv, "{}", header.join(","))?;
+        writeln!(csv, "{}", Self::header(&columns, &tags))?;
         csv.flush()?;
         let jsonl = BufWriter::new(File::create(dir.join("metrics.jsonl"))?);
         Ok(Self {
@@ -80,7 +67,90 @@ impl MetricsWriter {
             tags,
             csv,
             jsonl,
+            rows: 0,
         })
+    }
+
+    /// Reopens the files of an earlier run, keeping the header and the first `keep_rows` rows (the
+    /// rows a checkpoint knew of); later rows are dropped because the resumed run writes them again.
+    /// The kept part is written to a temporary file and renamed over the old one, so an interruption
+    /// never leaves a file with less than the checkpoint's rows.
+    pub fn resume(
+        dir: &Path,
+        extra_columns: &[&str],
+        tags: &[(&str, &str)],
+        keep_rows: usize,
+    ) -> std::io::Result<Self> {
+        let (columns, tags) = Self::layout(extra_columns, tags);
+        let csv_path = dir.join("metrics.csv");
+        let jsonl_path = dir.join("metrics.jsonl");
+        let csv_text = std::fs::read_to_string(&csv_path)?;
+        let jsonl_text = std::fs::read_to_string(&jsonl_path)?;
+        let header = csv_text.lines().next().unwrap_or_default();
+        if header != Self::header(&columns, &tags) {
+            return Err(std::io::Error::other(
+                "metrics.csv columns differ from this agent's; resume with the same algorithm",
+            ));
+        }
+        let csv_rows: Vec<&str> = csv_text.lines().skip(1).take(keep_rows).collect();
+        let json_rows: Vec<&str> = jsonl_text.lines().take(keep_rows).collect();
+        if csv_rows.len() != keep_rows || json_rows.len() != keep_rows {
+            return Err(std::io::Error::other(format!(
+                "metrics files hold fewer rows than the checkpoint recorded ({keep_rows})"
+            )));
+        }
+        let rewrite = |path: &Path, lines: Vec<&str>| -> std::io::Result<BufWriter<File>> {
+            let tmp = path.with_extension("tmp");
+            let mut text = lines.join("\n");
+            if !text.is_empty() {
+                text.push('\n');
+            }
+            std::fs::write(&tmp, text)?;
+            std::fs::rename(&tmp, path)?;
+            Ok(BufWriter::new(
+                std::fs::OpenOptions::new().append(true).open(path)?,
+            ))
+        };
+        let csv = rewrite(&csv_path, std::iter::once(header).chain(csv_rows).collect())?;
+        let jsonl = rewrite(&jsonl_path, json_rows)?;
+        Ok(Self {
+            columns,
+            tags,
+            csv,
+            jsonl,
+            rows: keep_rows,
+        })
+    }
+
+    fn layout(
+        extra_columns: &[&str],
+        tags: &[(&str, &str)],
+    ) -> (Vec<String>, Vec<(String, String)>) {
+        let mut columns: Vec<String> = LEADING_COLUMNS.iter().map(|c| c.to_string()).collect();
+        for c in extra_columns {
+            if !columns.iter().any(|x| x == c) {
+                columns.push(c.to_string());
+            }
+        }
+        let tags = tags
+            .iter()
+            .map(|(k, v)| (k.to_string(), v.to_string()))
+            .collect();
+        (columns, tags)
+    }
+
+    fn header(columns: &[String], tags: &[(String, String)]) -> String {
+        columns
+            .iter()
+            .map(String::as_str)
+            .chain(tags.iter().map(|(k, _)| k.as_str()))
+            .collect::<Vec<_>>()
+            .join(",")
+    }
+
+    /// Rows written so far.
+    pub fn rows(&self) -> usize {
+        self.rows
     }
 
     pub fn columns(&self) -> &[String] {
@@ -124,7 +194,9 @@ impl MetricsWriter {
         writeln!(self.csv, "{}", cells.join(","))?;
         self.csv.flush()?;
         writeln!(self.jsonl, "{}", serde_json::Value::Object(json))?;
-        self.jsonl.flush()
+        self.jsonl.flush()?;
+        self.rows += 1;
+        Ok(())
     }
 }
 

@@ -1,17 +1,19 @@
 //! Training loops and evaluation. `online` reads like Algorithm 1: act, store, learn, evaluate.
 
+pub mod checkpoint;
 pub mod eval;
 pub mod online;
 pub mod progress;
 pub mod run_dir;
 
 pub use eval::{EvalResult, evaluate};
-pub use online::{Summary, build_env, train_online};
+pub use online::{Resume, Summary, build_env, train_online};
 pub use run_dir::RunDir;
 
 use std::sync::atomic::{AtomicBool, Ordering};
 
-static INTERRUPTED: AtomicBool = AtomicBool::new(false);
+/// The process-wide stop request that the CLI's Ctrl-C handler sets.
+pub static INTERRUPTED: AtomicBool = AtomicBool::new(false);
 
 /// Asks running loops to stop at the next step boundary (Ctrl-C handler).
 pub fn request_stop() {

@@ -1,15 +1,17 @@
 //! The online loop shared by every agent: act in the training environment, hand the transition to
 //! the agent, evaluate every `eval_every` steps on a separate environment, log one metrics row per
-//! evaluation.
+//! evaluation, checkpoint every `checkpoint_every` steps, at the end and when interrupted.
 
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 use loop_envs::{ActionRepeat, Env};
 
+use super::checkpoint::{self, LoopState};
 use super::eval::evaluate;
 use super::progress::Progress;
 use super::run_dir::RunDir;
-use super::stop_requested;
 use crate::agents::{Agent, Transition};
 use crate::config::Config;
 use crate::error::{IoContext, Result};
@@ -34,6 +36,15 @@ pub struct Summary {
     pub interrupted: bool,
     pub final_eval_return: Option<f64>,
     pub final_eval_std: Option<f64>,
+    pub checkpoint: Option<PathBuf>,
+}
+
+/// Where a resumed run starts: a checkpoint directory and the loop state stored in it.
+pub struct Resume {
+    pub checkpoint: PathBuf,
+    pub state: LoopState,
+    /// Restore the replay buffer (false: the agent starts with an empty one).
+    pub with_buffer: bool,
 }
 
 /// The task of `config.env`, with its time limit and the configured action repeat.
@@ -46,47 +57,86 @@ pub fn build_env(config: &Config) -> Result<Box<dyn Env>> {
     })
 }
 
-/// Trains `agent` for `config.run.steps` environment steps and logs into `run`.
-pub fn train_online(config: &Config, agent: &mut dyn Agent, run: &RunDir) -> Result<Summary> {
+/// Trains `agent` until `config.run.steps` environment steps, logging into `run`; from a
+/// checkpoint when `resume` is given. When `stop` becomes true (Ctrl-C), the loop checkpoints at
+/// the next step boundary and returns.
+pub fn train_online(
+    config: &Config,
+    agent: &mut dyn Agent,
+    run: &RunDir,
+    resume: Option<Resume>,
+    stop: &AtomicBool,
+) -> Result<Summary> {
     let seeds = Seeds::new(config.run.seed);
+    // Training episode k starts from its own seed, so a checkpoint can rebuild the episode.
+    let episode_seed = |k: u64| seeds.seed("env").wrapping_add(k);
+    let eval_seed = seeds.seed("eval");
     let mut env = build_env(config)?;
     let mut eval_env = build_env(config)?;
-    let eval_seed = seeds.seed("eval");
     let env_id = env.spec().id.clone();
+    let act_dim = env.spec().act_dim();
 
     let mut columns: Vec<&str> = LOOP_COLUMNS.to_vec();
     columns.extend(agent.metric_columns());
-    let mut metrics =
-        MetricsWriter::create(&run.path, &columns, &[("env", &env_id)]).at(&run.path)?;
+    let tags = [("env", env_id.as_str())];
+    let metrics_path = run.path.join("metrics.csv");
+    let (mut state, mut metrics) = match resume {
+        None => (
+            LoopState::default(),
+            MetricsWriter::create(&run.path, &columns, &tags).at(&metrics_path)?,
+        ),
+        Some(r) => {
+            agent.load(&r.checkpoint, r.with_buffer)?;
+            let metrics = MetricsWriter::resume(&run.path, &columns, &tags, r.state.metrics_rows)
+                .at(&metrics_path)?;
+            (r.state, metrics)
+        }
+    };
     let mut progress = Progress::new(config.run.steps, config.run.log_every_s);
     progress.line(&format!(
-        "training {} on {env_id} for {} steps, seed {} → {}",
+        "{} {} on {env_id} to {} steps, seed {} → {}",
+        if state.step > 0 {
+            "resuming"
+        } else {
+            "training"
+        },
         config.run.algo,
         config.run.steps,
         config.run.seed,
         run.path.display()
     ));
 
+    // Bring the environment to the checkpoint's state: restart the episode and replay its actions.
+    let mut obs = env.reset(Some(episode_seed(state.episode)));
+    for a in state.episode_actions.chunks_exact(act_dim) {
+        obs = env.step(a).obs;
+    }
+
     let start = Instant::now();
+    let wall_before = state.wall_s;
     let mut train_time = 0.0;
-    let mut steps_since_eval = 0usize;
-    let mut action = vec![0f32; env.spec().act_dim()];
-    let mut obs = env.reset(Some(seeds.seed("env")));
-    let (mut episode_return, mut finished_returns) = (0.0, Vec::new());
+    let mut action = vec![0f32; act_dim];
     let mut summary = Summary {
-        steps: 0,
+        steps: state.step,
         interrupted: false,
         final_eval_return: None,
         final_eval_std: None,
+        checkpoint: None,
+    };
+    let save = |state: &mut LoopState, agent: &dyn Agent, metrics: &MetricsWriter| {
+        state.metrics_rows = metrics.rows();
+        state.wall_s = wall_before + start.elapsed().as_secs_f64();
+        checkpoint::write(&run.checkpoints(), state, |dir| agent.save(dir, true))
     };
 
-    for step in 1..=config.run.steps {
-        if stop_requested() {
+    while state.step < config.run.steps {
+        if stop.load(Ordering::SeqCst) {
             summary.interrupted = true;
+            summary.checkpoint = Some(save(&mut state, agent, &metrics)?);
             break;
         }
         let t0 = Instant::now();
-        agent.act(&obs, step - 1, &mut action)?;
+        agent.act(&obs, state.step, &mut action)?;
         let out = env.step(&action);
         agent.observe(&Transition {
             obs: &obs,
@@ -97,17 +147,22 @@ pub fn train_online(config: &Config, agent: &mut dyn Agent, run: &RunDir) -> Res
             terminated: out.terminated,
             truncated: out.truncated,
         })?;
-        episode_return += out.reward;
+        state.episode_return += out.reward;
+        state.episode_actions.extend_from_slice(&action);
         if out.terminated || out.truncated {
-            finished_returns.push(episode_return);
-            episode_return = 0.0;
-            obs = env.reset(None);
+            state.finished_returns.push(state.episode_return);
+            state.episode_return = 0.0;
+            state.episode_actions.clear();
+            state.episode += 1;
+            obs = env.reset(Some(episode_seed(state.episode)));
         } else {
             obs = out.obs;
         }
         train_time += t0.elapsed().as_secs_f64();
-        steps_since_eval += 1;
-        summary.steps = step;
+        state.step += 1;
+        state.steps_since_eval += 1;
+        summary.steps = state.step;
+        let step = state.step;
 
         if step % config.run.eval_every == 0 || step == config.run.steps {
             let result = evaluate(
@@ -120,34 +175,40 @@ pub fn train_online(config: &Config, agent: &mut dyn Agent, run: &RunDir) -> Res
             row.set("step", step as f64)
                 .set("eval_return", result.mean_return())
                 .set("eval_return_std", result.std_return())
-                .set("wall_s", start.elapsed().as_secs_f64())
+                .set("wall_s", wall_before + start.elapsed().as_secs_f64())
                 .set("eval_episode_length", result.mean_length())
-                .set("train_episodes", finished_returns.len() as f64)
+                .set("train_episodes", state.finished_returns.len() as f64)
                 .set(
                     "env_steps_per_s",
-                    steps_since_eval as f64 / train_time.max(1e-9),
+                    state.steps_since_eval as f64 / train_time.max(1e-9),
                 );
-            if !finished_returns.is_empty() {
-                let mean = finished_returns.iter().sum::<f64>() / finished_returns.len() as f64;
-                row.set("train_episode_return", mean);
+            if !state.finished_returns.is_empty() {
+                let n = state.finished_returns.len() as f64;
+                row.set(
+                    "train_episode_return",
+                    state.finished_returns.iter().sum::<f64>() / n,
+                );
             }
             row.extend(&agent.take_metrics());
-            metrics.write(&row).at(run.path.join("metrics.csv"))?;
+            metrics.write(&row).at(&metrics_path)?;
             progress.eval(step, result.mean_return(), result.std_return());
             summary.final_eval_return = Some(result.mean_return());
             summary.final_eval_std = Some(result.std_return());
-            finished_returns.clear();
-            steps_since_eval = 0;
+            state.finished_returns.clear();
+            state.steps_since_eval = 0;
             train_time = 0.0;
+        }
+        if step % config.run.checkpoint_every == 0 || step == config.run.steps {
+            summary.checkpoint = Some(save(&mut state, agent, &metrics)?);
         }
         progress.tick(step);
     }
     progress.finish();
     if summary.interrupted {
         progress.line(&format!(
-            "interrupted after {} steps; every evaluation so far is in {}",
+            "interrupted after {} steps; checkpoint saved, continue with `loop-rl train --resume {}`",
             summary.steps,
-            run.path.join("metrics.csv").display()
+            run.path.display()
         ));
     }
     Ok(summary)

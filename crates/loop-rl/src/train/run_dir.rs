@@ -43,6 +43,27 @@ impl RunDir {
         })
     }
 
+    /// An existing run directory (for `--resume` and `eval`), with its resolved config.
+    pub fn open(path: &Path) -> Result<(Self, Config)> {
+        let file = path.join("config.toml");
+        let text = std::fs::read_to_string(&file).map_err(|_| {
+            Error::Input(format!(
+                "{} is not a loop-rl run directory (no config.toml)",
+                path.display()
+            ))
+        })?;
+        let config = crate::config::ConfigBuilder::new()
+            .toml_str(&text)
+            .and_then(|b| b.build())
+            .map_err(|e| Error::Input(format!("{}: {e}", file.display())))?;
+        Ok((
+            Self {
+                path: path.to_path_buf(),
+            },
+            config,
+        ))
+    }
+
     pub fn checkpoints(&self) -> PathBuf {
         self.path.join("checkpoints")
     }

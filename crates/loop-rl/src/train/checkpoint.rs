@@ -1,0 +1,105 @@
+//! Checkpoints: everything a run needs to continue exactly where it stopped.
+//!
+//! `checkpoints/step-<N>/` holds `loop.json` (the loop's own state: step, episode counter, the
+//! actions of the unfinished episode, the statistics since the last evaluation) and the agent's
+//! files. The environment is not serialised: each training episode starts from a seed derived from
+//! the run's seed and the episode index, and the unfinished episode is replayed from its actions,
+//! which reproduces the simulator state bit for bit. A checkpoint is written into a temporary
+//! directory and renamed into place, then `checkpoints/latest` names it, so an interruption at any
+//! moment leaves the previous checkpoint intact.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, IoContext, Result};
+
+/// The online loop's state at a step boundary.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct LoopState {
+    /// Environment steps taken.
+    pub step: usize,
+    /// Index of the current training episode (its reset seed derives from it).
+    pub episode: u64,
+    /// Actions of the current episode so far, row-major [len, act_dim].
+    pub episode_actions: Vec<f32>,
+    pub episode_return: f64,
+    /// Returns of training episodes finished since the last evaluation.
+    pub finished_returns: Vec<f64>,
+    pub steps_since_eval: usize,
+    /// Rows in metrics.csv when the checkpoint was written.
+    pub metrics_rows: usize,
+    /// Wall-clock seconds of the run so far (so `wall_s` continues across a resume).
+    pub wall_s: f64,
+}
+
+pub const LATEST: &str = "latest";
+
+/// Writes a checkpoint of `state` plus whatever `save_agent` writes into the directory it is given.
+pub fn write(
+    checkpoints: &Path,
+    state: &LoopState,
+    save_agent: impl FnOnce(&Path) -> Result<()>,
+) -> Result<PathBuf> {
+    let name = format!("step-{:09}", state.step);
+    let tmp = checkpoints.join(format!(".tmp-{name}"));
+    let dest = checkpoints.join(&name);
+    if tmp.exists() {
+        std::fs::remove_dir_all(&tmp).at(&tmp)?;
+    }
+    std::fs::create_dir_all(&tmp).at(&tmp)?;
+    let json = serde_json::to_string(state).expect("loop state serialises");
+    std::fs::write(tmp.join("loop.json"), json).at(tmp.join("loop.json"))?;
+    save_agent(&tmp)?;
+    if dest.exists() {
+        std::fs::remove_dir_all(&dest).at(&dest)?;
+    }
+    std::fs::rename(&tmp, &dest).at(&dest)?;
+    let latest_tmp = checkpoints.join(".latest.tmp");
+    std::fs::write(&latest_tmp, &name).at(&latest_tmp)?;
+    std::fs::rename(&latest_tmp, checkpoints.join(LATEST)).at(checkpoints.join(LATEST))?;
+    // Older checkpoints are superseded: keep the disk use bounded (replay buffers are large).
+    for entry in std::fs::read_dir(checkpoints).at(checkpoints)? {
+        let path = entry.at(checkpoints)?.path();
+        let file_name = path
+            .file_name()
+            .and_then(|n| n.to_str())
+            .unwrap_or_default();
+        if path.is_dir() && file_name.starts_with("step-") && file_name != name {
+            std::fs::remove_dir_all(&path).at(&path)?;
+        }
+    }
+    Ok(dest)
+}
+
+/// The latest complete checkpoint of a run directory, with its loop state.
+pub fn latest(run: &Path) -> Result<(PathBuf, LoopState)> {
+    let checkpoints = run.join("checkpoints");
+    let pointer = checkpoints.join(LATEST);
+    let name = std::fs::read_to_string(&pointer).map_err(|_| {
+        Error::Input(format!(
+            "{} has no checkpoint to resume from (expected {}); is it a loop-rl run directory?",
+            run.display(),
+            pointer.display()
+        ))
+    })?;
+    let dir = checkpoints.join(name.trim());
+    let file = dir.join("loop.json");
+    let text = std::fs::read_to_string(&file).at(&file)?;
+    let state: LoopState = serde_json::from_str(&text)
+        .map_err(|e| Error::Input(format!("{}: corrupt checkpoint ({e})", file.display())))?;
+    Ok((dir, state))
+}
+
+/// Reads a JSON file written by an agent's `save`.
+pub fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T> {
+    let text = std::fs::read_to_string(path).at(path)?;
+    serde_json::from_str(&text)
+        .map_err(|e| Error::Input(format!("{}: corrupt checkpoint file ({e})", path.display())))
+}
+
+/// Writes a JSON file for an agent's `save`.
+pub fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<()> {
+    let text = serde_json::to_string(value).expect("checkpoint state serialises");
+    std::fs::write(path, text).at(path)
+}
