@@ -226,6 +226,7 @@ pub struct MujocoEnv<T: Task> {
     spec: EnvSpec,
     sim: Sim,
     rng: Pcg64,
+    fns: Arc<dyn TaskFns>,
     task: PhantomData<T>,
 }
 
@@ -256,6 +257,7 @@ impl<T: Task> MujocoEnv<T> {
             spec,
             sim,
             rng: Pcg64::seed_from_u64(0),
+            fns: T::task_fns(),
             task: PhantomData,
         })
     }
@@ -350,7 +352,15 @@ impl<T: Task> Env for MujocoEnv<T> {
     }
 
     fn task_fns(&self) -> Arc<dyn TaskFns> {
-        T::task_fns()
+        self.fns.clone()
+    }
+
+    fn is_terminal(&self, obs: &[f32], out: &mut [bool]) {
+        self.fns.is_terminal(obs, out)
+    }
+
+    fn cost(&self, obs: &[f32], out: &mut [f32]) {
+        self.fns.cost(obs, out)
     }
 }
 
