@@ -1,1 +1,117 @@
-//! Networks for loop-rl (see issue "Networks on candle").
+//! Networks for loop-rl on candle (see issue "Networks on candle").
+//!
+//! Building blocks only: [`Mlp`], [`EnsembleMlp`] (weights `[E, in, out]`, one batched matmul
+//! per layer), the [`TanhGaussian`] actor head, [`TwinQ`] critics with polyak-averaged targets,
+//! [`Adam`] with per-group weight decay, the ensemble's [`LogVarBounds`] and Gaussian NLL, and
+//! safetensors checkpoints through [`Params`].
+//!
+//! On a CPU device with f32 tensors, the layers run fused kernels (linear + bias + activation in
+//! one pass, forward and backward, registered as candle custom ops so autograd works); anywhere
+//! else they run candle's generic ops. A user never picks a kernel; tests and benchmarks can force
+//! the generic path on the current thread with [`force_generic`].
+
+pub mod actor;
+pub mod critic;
+pub mod ensemble;
+pub mod kernels;
+pub mod loss;
+pub mod mlp;
+pub mod ops;
+pub mod optim;
+pub mod params;
+
+pub use actor::{PolicySample, TanhGaussian};
+pub use candle_core::{DType, Device, Tensor, Var};
+pub use critic::TwinQ;
+pub use ensemble::{EnsembleMlp, InferenceWorkspace};
+pub use loss::{LogVarBounds, gaussian_nll};
+pub use mlp::Mlp;
+pub use optim::{Adam, AdamConfig, ParamGroup};
+pub use params::{Params, init_rng};
+
+use std::cell::Cell;
+
+/// Errors of this crate.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    #[error(transparent)]
+    Candle(#[from] candle_core::Error),
+    #[error("checkpoint {file}: tensor `{name}` is missing (the file holds: {available})")]
+    MissingTensor {
+        file: String,
+        name: String,
+        available: String,
+    },
+    #[error(
+        "checkpoint {file}: tensor `{name}` has shape {found:?}, the network expects {expected:?}"
+    )]
+    ShapeMismatch {
+        file: String,
+        name: String,
+        expected: Vec<usize>,
+        found: Vec<usize>,
+    },
+    #[error(
+        "checkpoint {file}: tensor `{name}` is not a parameter of this network (expected names: {expected})"
+    )]
+    UnexpectedTensor {
+        file: String,
+        name: String,
+        expected: String,
+    },
+    #[error(
+        "checkpoint {file}: tensor `{name}` has dtype {found:?}, the network expects {expected:?}"
+    )]
+    DTypeMismatch {
+        file: String,
+        name: String,
+        expected: DType,
+        found: DType,
+    },
+    #[error("invalid configuration: {0}")]
+    Config(String),
+}
+
+/// Result of this crate.
+pub type Result<T> = std::result::Result<T, Error>;
+
+/// Hidden/output activations supported by the layers.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Activation {
+    Identity,
+    Relu,
+    Silu,
+    Tanh,
+}
+
+impl Activation {
+    /// The activation with candle's generic ops.
+    pub fn apply_generic(self, z: &Tensor) -> candle_core::Result<Tensor> {
+        match self {
+            Activation::Identity => Ok(z.clone()),
+            Activation::Relu => z.relu(),
+            Activation::Silu => z.silu(),
+            Activation::Tanh => z.tanh(),
+        }
+    }
+}
+
+thread_local! {
+    static FORCE_GENERIC: Cell<bool> = const { Cell::new(false) };
+}
+
+/// Forces candle's generic ops (instead of the fused CPU kernels) on the current thread, for
+/// tests and benchmarks. Returns the previous setting.
+pub fn force_generic(on: bool) -> bool {
+    FORCE_GENERIC.with(|f| f.replace(on))
+}
+
+/// Whether the current thread is forced onto the generic path.
+pub fn generic_forced() -> bool {
+    FORCE_GENERIC.with(|f| f.get())
+}
+
+/// Whether the fused kernels serve this tensor (CPU, f32, not forced generic).
+pub(crate) fn use_fused(t: &Tensor) -> bool {
+    !generic_forced() && t.device().is_cpu() && t.dtype() == DType::F32
+}

@@ -1,0 +1,805 @@
+//! Raw f32 kernels on slices: (ensemble) linear + bias + activation forward and backward on
+//! `gemm`, with rows split across the rayon pool (each worker calls `gemm` with
+//! `Parallelism::None`), a branch-free vectorisable `exp`, and fused Adam / polyak updates.
+//!
+//! Layouts (all row-major, contiguous):
+//! - `x`: `[E, n, k]`, or `[n, k]` when `shared` (every member reads the same rows);
+//! - `w`: `[E, k, m]`; `b`: `[E, m]`; `y`, `z`: `[E, n, m]`.
+//!
+//! Nothing here allocates except the scratch that `gemm` keeps per thread.
+
+use crate::Activation;
+use gemm::Parallelism;
+
+/// Below this many multiply-adds a call runs on the calling thread only.
+const PAR_MIN_WORK: usize = 1 << 17;
+
+/// Dimensions of one (ensemble) linear layer.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Dims {
+    /// Members.
+    pub e: usize,
+    /// Rows per member.
+    pub n: usize,
+    /// Input features.
+    pub k: usize,
+    /// Output features.
+    pub m: usize,
+    /// The input `[n, k]` is shared by all members.
+    pub shared: bool,
+}
+
+impl Dims {
+    pub fn x_len(&self) -> usize {
+        if self.shared {
+            self.n * self.k
+        } else {
+            self.e * self.n * self.k
+        }
+    }
+    pub fn w_len(&self) -> usize {
+        self.e * self.k * self.m
+    }
+    pub fn b_len(&self) -> usize {
+        self.e * self.m
+    }
+    pub fn y_len(&self) -> usize {
+        self.e * self.n * self.m
+    }
+    fn x_member_offset(&self, e: usize) -> usize {
+        if self.shared { 0 } else { e * self.n * self.k }
+    }
+}
+
+#[derive(Clone, Copy)]
+struct SendPtr(*mut f32);
+unsafe impl Send for SendPtr {}
+unsafe impl Sync for SendPtr {}
+impl SendPtr {
+    // A method (not field access) so that closures capture the whole Send wrapper.
+    fn get(self) -> *mut f32 {
+        self.0
+    }
+}
+#[derive(Clone, Copy)]
+struct SendConst(*const f32);
+unsafe impl Send for SendConst {}
+unsafe impl Sync for SendConst {}
+impl SendConst {
+    fn get(self) -> *const f32 {
+        self.0
+    }
+}
+
+/// Number of workers to use for `work` multiply-adds.
+fn workers(work: usize, max_split: usize) -> usize {
+    if work < PAR_MIN_WORK {
+        1
+    } else {
+        rayon::current_num_threads().clamp(1, max_split.max(1))
+    }
+}
+
+/// Runs `f(t, lo, hi)` for `t` in `0..parts` over an even split of `0..len`, in parallel
+/// (recursive `rayon::join`, which keeps its jobs on the stack: no allocation).
+fn par_ranges<F: Fn(usize, usize, usize) + Sync>(len: usize, parts: usize, f: F) {
+    let parts = parts.clamp(1, len.max(1));
+    let chunk = len.div_ceil(parts);
+    split(0, parts, chunk, len, &f);
+}
+
+fn split<F: Fn(usize, usize, usize) + Sync>(t0: usize, t1: usize, chunk: usize, len: usize, f: &F) {
+    if t1 - t0 == 1 {
+        f(t0, (t0 * chunk).min(len), ((t0 + 1) * chunk).min(len));
+        return;
+    }
+    let mid = t0 + (t1 - t0) / 2;
+    rayon::join(
+        || split(t0, mid, chunk, len, f),
+        || split(mid, t1, chunk, len, f),
+    );
+}
+
+/// `dst[m x n] (= or +=) lhs[m x k] * rhs[k x n]` with explicit strides (row stride, col stride).
+#[allow(clippy::too_many_arguments)]
+#[inline]
+unsafe fn mm(
+    m: usize,
+    n: usize,
+    k: usize,
+    dst: *mut f32,
+    dst_rs: usize,
+    accumulate: bool,
+    lhs: *const f32,
+    lhs_rs: usize,
+    lhs_cs: usize,
+    rhs: *const f32,
+    rhs_rs: usize,
+    rhs_cs: usize,
+) {
+    if m == 0 || n == 0 {
+        return;
+    }
+    if k == 0 {
+        if !accumulate {
+            for r in 0..m {
+                unsafe { std::slice::from_raw_parts_mut(dst.add(r * dst_rs), n).fill(0.0) };
+            }
+        }
+        return;
+    }
+    unsafe {
+        gemm::gemm(
+            m,
+            n,
+            k,
+            dst,
+            1,
+            dst_rs as isize,
+            accumulate,
+            lhs,
+            lhs_cs as isize,
+            lhs_rs as isize,
+            rhs,
+            rhs_cs as isize,
+            rhs_rs as isize,
+            1.0,
+            1.0,
+            false,
+            false,
+            false,
+            Parallelism::None,
+        )
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Elementwise math: branch-free so that the loops vectorise.
+
+/// `exp(x)` to about 2 ulp for x in [-87, 88]; clamps outside (no inf/NaN from finite input).
+#[inline(always)]
+pub fn fast_exp(x: f32) -> f32 {
+    const LOG2E: f32 = std::f32::consts::LOG2_E;
+    const LN2_HI: f32 = 0.693_145_75;
+    const LN2_LO: f32 = 1.428_606_8e-6;
+    let x = x.clamp(-87.0, 88.0);
+    // Round to nearest via the 1.5 * 2^23 trick.
+    let magic = 12_582_912.0f32;
+    let nf = (x * LOG2E + magic) - magic;
+    let r = (x - nf * LN2_HI) - nf * LN2_LO;
+    // e^r on [-ln2/2, ln2/2], Taylor/minimax-quality degree-6 polynomial.
+    let p = 1.0 / 720.0;
+    let p = p * r + 1.0 / 120.0;
+    let p = p * r + 1.0 / 24.0;
+    let p = p * r + 1.0 / 6.0;
+    let p = p * r + 0.5;
+    let p = p * r + 1.0;
+    let p = p * r + 1.0;
+    let bits = ((nf as i32 + 127) as u32) << 23;
+    p * f32::from_bits(bits)
+}
+
+#[inline(always)]
+fn sigmoid(x: f32) -> f32 {
+    1.0 / (1.0 + fast_exp(-x))
+}
+
+#[inline(always)]
+fn tanh_fast(x: f32) -> f32 {
+    let a = x.abs();
+    let e = fast_exp(-2.0 * a);
+    let t = (1.0 - e) / (1.0 + e);
+    t.copysign(x)
+}
+
+#[inline(always)]
+fn act_fwd(act: Activation, v: f32) -> f32 {
+    match act {
+        Activation::Identity => v,
+        Activation::Relu => v.max(0.0),
+        Activation::Silu => v * sigmoid(v),
+        Activation::Tanh => tanh_fast(v),
+    }
+}
+
+/// Bias + activation over `rows` rows of width `m` (row stride `m`). If `z` is given it
+/// receives the pre-activation.
+#[inline(always)]
+fn epilogue_body(act: Activation, y: &mut [f32], z: Option<&mut [f32]>, b: &[f32], m: usize) {
+    match z {
+        Some(z) => {
+            for (yr, zr) in y.chunks_exact_mut(m).zip(z.chunks_exact_mut(m)) {
+                for ((yv, zv), bv) in yr.iter_mut().zip(zr.iter_mut()).zip(b) {
+                    let v = *yv + bv;
+                    *zv = v;
+                    *yv = act_fwd(act, v);
+                }
+            }
+        }
+        None => {
+            for yr in y.chunks_exact_mut(m) {
+                for (yv, bv) in yr.iter_mut().zip(b) {
+                    *yv = act_fwd(act, *yv + bv);
+                }
+            }
+        }
+    }
+}
+
+/// Activation backward: `dz = dy * act'(.)`, from the output `y` (ReLU, Tanh) or the
+/// pre-activation `z` (SiLU).
+#[inline(always)]
+fn act_bwd_body(act: Activation, dz: &mut [f32], dy: &[f32], y: &[f32], z: &[f32]) {
+    match act {
+        Activation::Identity => dz.copy_from_slice(dy),
+        Activation::Relu => {
+            for ((d, g), yv) in dz.iter_mut().zip(dy).zip(y) {
+                *d = if *yv > 0.0 { *g } else { 0.0 };
+            }
+        }
+        Activation::Tanh => {
+            for ((d, g), yv) in dz.iter_mut().zip(dy).zip(y) {
+                *d = g * (1.0 - yv * yv);
+            }
+        }
+        Activation::Silu => {
+            for ((d, g), zv) in dz.iter_mut().zip(dy).zip(z) {
+                let s = sigmoid(*zv);
+                *d = g * (s * (1.0 + zv * (1.0 - s)));
+            }
+        }
+    }
+}
+
+macro_rules! multiversion {
+    ($name:ident, $body:ident, ($($arg:ident : $ty:ty),*)) => {
+        #[allow(clippy::too_many_arguments)]
+        fn $name($($arg: $ty),*) {
+            #[cfg(target_arch = "x86_64")]
+            {
+                #[target_feature(enable = "avx512f,avx512vl,avx512dq,avx2,fma")]
+                #[allow(clippy::too_many_arguments)]
+                unsafe fn avx512($($arg: $ty),*) { $body($($arg),*) }
+                #[target_feature(enable = "avx2,fma")]
+                #[allow(clippy::too_many_arguments)]
+                unsafe fn avx2($($arg: $ty),*) { $body($($arg),*) }
+                if std::arch::is_x86_feature_detected!("avx512f")
+                    && std::arch::is_x86_feature_detected!("avx512vl")
+                    && std::arch::is_x86_feature_detected!("avx512dq")
+                {
+                    return unsafe { avx512($($arg),*) };
+                }
+                if std::arch::is_x86_feature_detected!("avx2")
+                    && std::arch::is_x86_feature_detected!("fma")
+                {
+                    return unsafe { avx2($($arg),*) };
+                }
+            }
+            $body($($arg),*)
+        }
+    };
+}
+
+multiversion!(epilogue, epilogue_body, (act: Activation, y: &mut [f32], z: Option<&mut [f32]>, b: &[f32], m: usize));
+multiversion!(act_bwd, act_bwd_body, (act: Activation, dz: &mut [f32], dy: &[f32], y: &[f32], z: &[f32]));
+
+/// Applies the activation elementwise in place (used by tests and the generic fallback).
+pub fn activate_in_place(act: Activation, v: &mut [f32]) {
+    for x in v.iter_mut() {
+        *x = act_fwd(act, *x);
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Linear layers.
+
+/// Forward: `y[e] = act(x[e] w[e] + b[e])`; if `z` is given it receives `x w + b`.
+pub fn linear_fwd(
+    d: Dims,
+    act: Activation,
+    x: &[f32],
+    w: &[f32],
+    b: &[f32],
+    y: &mut [f32],
+    z: Option<&mut [f32]>,
+) {
+    assert_eq!(x.len(), d.x_len(), "linear_fwd: x length");
+    assert_eq!(w.len(), d.w_len(), "linear_fwd: w length");
+    assert_eq!(b.len(), d.b_len(), "linear_fwd: b length");
+    assert_eq!(y.len(), d.y_len(), "linear_fwd: y length");
+    if let Some(z) = &z {
+        assert_eq!(z.len(), d.y_len(), "linear_fwd: z length");
+    }
+    let yp = SendPtr(y.as_mut_ptr());
+    let zp = z.map(|z| SendPtr(z.as_mut_ptr()));
+    let xp = SendConst(x.as_ptr());
+    let wp = SendConst(w.as_ptr());
+    let work = d.e * d.n * d.k * d.m;
+    let parts = workers(work, d.n / 16);
+    par_ranges(d.n, parts, |_, lo, hi| {
+        let rows = hi - lo;
+        if rows == 0 {
+            return;
+        }
+        for e in 0..d.e {
+            let yo = e * d.n * d.m + lo * d.m;
+            unsafe {
+                mm(
+                    rows,
+                    d.m,
+                    d.k,
+                    yp.get().add(yo),
+                    d.m,
+                    false,
+                    xp.get().add(d.x_member_offset(e) + lo * d.k),
+                    d.k,
+                    1,
+                    wp.get().add(e * d.k * d.m),
+                    d.m,
+                    1,
+                );
+                let ys = std::slice::from_raw_parts_mut(yp.get().add(yo), rows * d.m);
+                let zs = zp.map(|zp| std::slice::from_raw_parts_mut(zp.get().add(yo), rows * d.m));
+                epilogue(act, ys, zs, &b[e * d.m..(e + 1) * d.m], d.m);
+            }
+        }
+    });
+}
+
+/// Backward of [`linear_fwd`]. `dz` is scratch of length `y_len` (it receives `dL/dz`).
+/// `y` is the forward output; `z` the pre-activation (required for SiLU only). Any of
+/// `dx`, `dw`, `db` may be skipped.
+#[allow(clippy::too_many_arguments)]
+pub fn linear_bwd(
+    d: Dims,
+    act: Activation,
+    x: &[f32],
+    w: &[f32],
+    y: &[f32],
+    z: Option<&[f32]>,
+    dy: &[f32],
+    dz: &mut [f32],
+    dx: Option<&mut [f32]>,
+    dw: Option<&mut [f32]>,
+    db: Option<&mut [f32]>,
+) {
+    assert_eq!(x.len(), d.x_len(), "linear_bwd: x length");
+    assert_eq!(w.len(), d.w_len(), "linear_bwd: w length");
+    assert_eq!(y.len(), d.y_len(), "linear_bwd: y length");
+    assert_eq!(dy.len(), d.y_len(), "linear_bwd: dy length");
+    assert_eq!(dz.len(), d.y_len(), "linear_bwd: dz length");
+    if act == Activation::Silu {
+        assert_eq!(
+            z.map(|z| z.len()),
+            Some(d.y_len()),
+            "linear_bwd: SiLU needs z"
+        );
+    }
+    let z = z.unwrap_or(&[]);
+    let (n, k, m) = (d.n, d.k, d.m);
+    let dzp = SendPtr(dz.as_mut_ptr());
+    let dxp = dx.map(|dx| {
+        assert_eq!(dx.len(), d.x_len(), "linear_bwd: dx length");
+        SendPtr(dx.as_mut_ptr())
+    });
+    let wp = SendConst(w.as_ptr());
+
+    // Phase 1, rows split: dz = dy * act'(.), then dx = dz w^T for those rows.
+    let parts = workers(d.e * n * m * k.max(1), n / 16);
+    par_ranges(n, parts, |_, lo, hi| {
+        let rows = hi - lo;
+        if rows == 0 {
+            return;
+        }
+        for e in 0..d.e {
+            let o = e * n * m + lo * m;
+            let len = rows * m;
+            unsafe {
+                let dzs = std::slice::from_raw_parts_mut(dzp.get().add(o), len);
+                let zs = if z.is_empty() {
+                    &[][..]
+                } else {
+                    &z[o..o + len]
+                };
+                act_bwd(act, dzs, &dy[o..o + len], &y[o..o + len], zs);
+                if let Some(dxp) = dxp {
+                    let (dst, acc) = if d.shared {
+                        (dxp.get().add(lo * k), e > 0)
+                    } else {
+                        (dxp.get().add(e * n * k + lo * k), false)
+                    };
+                    // dx[rows, k] (+)= dz[rows, m] * w[e]^T (w[e] is [k, m]).
+                    mm(
+                        rows,
+                        k,
+                        m,
+                        dst,
+                        k,
+                        acc,
+                        dzp.get().add(o),
+                        m,
+                        1,
+                        wp.get().add(e * k * m),
+                        1,
+                        m,
+                    );
+                }
+            }
+        }
+    });
+
+    // Phase 2, output split: dw[e] = x[e]^T dz[e]; db[e] = column sums of dz[e].
+    let dz: &[f32] = dz;
+    if let Some(dw) = dw {
+        assert_eq!(dw.len(), d.w_len(), "linear_bwd: dw length");
+        let dwp = SendPtr(dw.as_mut_ptr());
+        let xp = SendConst(x.as_ptr());
+        let dzc = SendConst(dz.as_ptr());
+        let split_cols = m >= k;
+        let span = if split_cols { m } else { k };
+        let parts = workers(d.e * n * m * k, span / 8);
+        par_ranges(span, parts, |_, lo, hi| {
+            if hi == lo {
+                return;
+            }
+            for e in 0..d.e {
+                let xo = d.x_member_offset(e);
+                unsafe {
+                    if split_cols {
+                        // dw[e][:, lo..hi] = x^T [k, n] * dz[:, lo..hi]
+                        mm(
+                            k,
+                            hi - lo,
+                            n,
+                            dwp.get().add(e * k * m + lo),
+                            m,
+                            false,
+                            xp.get().add(xo),
+                            1,
+                            k,
+                            dzc.get().add(e * n * m + lo),
+                            m,
+                            1,
+                        );
+                    } else {
+                        // dw[e][lo..hi, :] = x[:, lo..hi]^T * dz
+                        mm(
+                            hi - lo,
+                            m,
+                            n,
+                            dwp.get().add(e * k * m + lo * m),
+                            m,
+                            false,
+                            xp.get().add(xo + lo),
+                            1,
+                            k,
+                            dzc.get().add(e * n * m),
+                            m,
+                            1,
+                        );
+                    }
+                }
+            }
+        });
+    }
+    if let Some(db) = db {
+        assert_eq!(db.len(), d.b_len(), "linear_bwd: db length");
+        for e in 0..d.e {
+            let dbe = &mut db[e * m..(e + 1) * m];
+            dbe.fill(0.0);
+            for row in dz[e * n * m..(e + 1) * n * m].chunks_exact(m) {
+                for (a, v) in dbe.iter_mut().zip(row) {
+                    *a += v;
+                }
+            }
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Loss heads.
+
+/// `log(1 + exp(x))`, branch-free: `max(x, 0) + log1p(exp(-|x|))`, with `log1p(u)` for
+/// `u` in (0, 1] from `2 atanh(u / (2 + u))` as an odd series.
+#[inline(always)]
+pub fn fast_softplus(x: f32) -> f32 {
+    let u = fast_exp(-x.abs());
+    let t = u / (2.0 + u);
+    let t2 = t * t;
+    let p = 1.0 / 13.0;
+    let p = p * t2 + 1.0 / 11.0;
+    let p = p * t2 + 1.0 / 9.0;
+    let p = p * t2 + 1.0 / 7.0;
+    let p = p * t2 + 1.0 / 5.0;
+    let p = p * t2 + 1.0 / 3.0;
+    let p = p * t2 + 1.0;
+    x.max(0.0) + 2.0 * t * p
+}
+
+/// Sum over `[E, n, D]` of `(mu - y)^2 exp(-lv) + lv`, with `out` `[E, n, 2D]` holding
+/// `mu` then the raw log-variance, bounded by the double-softplus rule with `lo`/`hi` `[D]`.
+#[inline(always)]
+fn nll_fwd_body(d: usize, out: &[f32], y: &[f32], lo: &[f32], hi: &[f32]) -> f64 {
+    let mut total = 0f64;
+    for (o, t) in out.chunks_exact(2 * d).zip(y.chunks_exact(d)) {
+        let (mu, raw) = o.split_at(d);
+        let mut row = 0f32;
+        for j in 0..d {
+            let lv1 = hi[j] - fast_softplus(hi[j] - raw[j]);
+            let lv = lo[j] + fast_softplus(lv1 - lo[j]);
+            let diff = mu[j] - t[j];
+            row += diff * diff * fast_exp(-lv) + lv;
+        }
+        total += row as f64;
+    }
+    total
+}
+
+/// Gradients of `scale *` [`nll_fwd`]'s sum: into `dout` (`[E, n, 2D]`), and accumulated into
+/// `dlo`, `dhi` (`[D]`).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn nll_bwd_body(
+    d: usize,
+    out: &[f32],
+    y: &[f32],
+    lo: &[f32],
+    hi: &[f32],
+    scale: f32,
+    dout: &mut [f32],
+    dlo: &mut [f32],
+    dhi: &mut [f32],
+) {
+    for ((o, t), g) in out
+        .chunks_exact(2 * d)
+        .zip(y.chunks_exact(d))
+        .zip(dout.chunks_exact_mut(2 * d))
+    {
+        let (mu, raw) = o.split_at(d);
+        let (gmu, graw) = g.split_at_mut(d);
+        for j in 0..d {
+            let a = hi[j] - raw[j];
+            let lv1 = hi[j] - fast_softplus(a);
+            let bb = lv1 - lo[j];
+            let lv = lo[j] + fast_softplus(bb);
+            let inv = fast_exp(-lv);
+            let diff = mu[j] - t[j];
+            let sa = sigmoid(a);
+            let sb = sigmoid(bb);
+            let dlv = scale * (1.0 - diff * diff * inv);
+            gmu[j] = scale * 2.0 * diff * inv;
+            graw[j] = dlv * sb * sa;
+            dhi[j] += dlv * sb * (1.0 - sa);
+            dlo[j] += dlv * (1.0 - sb);
+        }
+    }
+}
+
+multiversion!(nll_fwd_mv, nll_fwd_inner, (d: usize, out: &[f32], y: &[f32], lo: &[f32], hi: &[f32], acc: &mut f64));
+#[inline(always)]
+fn nll_fwd_inner(d: usize, out: &[f32], y: &[f32], lo: &[f32], hi: &[f32], acc: &mut f64) {
+    *acc = nll_fwd_body(d, out, y, lo, hi);
+}
+multiversion!(nll_bwd_mv, nll_bwd_body, (d: usize, out: &[f32], y: &[f32], lo: &[f32], hi: &[f32], scale: f32, dout: &mut [f32], dlo: &mut [f32], dhi: &mut [f32]));
+
+/// See [`nll_fwd_body`]: the plain sum (no averaging).
+pub fn nll_fwd(d: usize, out: &[f32], y: &[f32], lo: &[f32], hi: &[f32]) -> f64 {
+    assert_eq!(out.len(), 2 * y.len(), "nll: outputs and targets");
+    assert!(lo.len() == d && hi.len() == d, "nll: bounds");
+    let mut acc = 0.0;
+    nll_fwd_mv(d, out, y, lo, hi, &mut acc);
+    acc
+}
+
+/// See [`nll_bwd_body`]; `dlo`/`dhi` are overwritten.
+#[allow(clippy::too_many_arguments)]
+pub fn nll_bwd(
+    d: usize,
+    out: &[f32],
+    y: &[f32],
+    lo: &[f32],
+    hi: &[f32],
+    scale: f32,
+    dout: &mut [f32],
+    dlo: &mut [f32],
+    dhi: &mut [f32],
+) {
+    assert_eq!(out.len(), 2 * y.len(), "nll: outputs and targets");
+    assert_eq!(out.len(), dout.len(), "nll: gradient length");
+    dlo.fill(0.0);
+    dhi.fill(0.0);
+    nll_bwd_mv(d, out, y, lo, hi, scale, dout, dlo, dhi);
+}
+
+/// Tanh-Gaussian head forward. `out` `[n, 2A]` (mean, raw log-std), `eps` `[n, A]`; writes
+/// `res` `[n, A + 1]`: `tanh(mean + exp(ls) eps)` and the log-density of that squashed action,
+/// with `ls = clamp(raw, ls_min, ls_max)`.
+#[inline(always)]
+fn tanh_gauss_fwd_body(
+    a: usize,
+    out: &[f32],
+    eps: &[f32],
+    res: &mut [f32],
+    ls_min: f32,
+    ls_max: f32,
+) {
+    const HALF_LN_2PI: f32 = 0.918_938_5;
+    const LN2: f32 = std::f32::consts::LN_2;
+    for ((o, e), r) in out
+        .chunks_exact(2 * a)
+        .zip(eps.chunks_exact(a))
+        .zip(res.chunks_exact_mut(a + 1))
+    {
+        let (mu, raw) = o.split_at(a);
+        let mut lp = 0f32;
+        for j in 0..a {
+            let ls = raw[j].clamp(ls_min, ls_max);
+            let u = mu[j] + fast_exp(ls) * e[j];
+            r[j] = tanh_fast(u);
+            let corr = 2.0 * (LN2 - u - fast_softplus(-2.0 * u));
+            lp += -0.5 * e[j] * e[j] - ls - HALF_LN_2PI - corr;
+        }
+        r[a] = lp;
+    }
+}
+multiversion!(tanh_gauss_fwd_mv, tanh_gauss_fwd_body, (a: usize, out: &[f32], eps: &[f32], res: &mut [f32], ls_min: f32, ls_max: f32));
+
+/// See [`tanh_gauss_fwd_body`].
+pub fn tanh_gauss_fwd(
+    a: usize,
+    out: &[f32],
+    eps: &[f32],
+    res: &mut [f32],
+    ls_min: f32,
+    ls_max: f32,
+) {
+    assert_eq!(out.len(), 2 * eps.len(), "tanh-gauss: outputs and noise");
+    assert_eq!(
+        res.len() / (a + 1),
+        eps.len() / a,
+        "tanh-gauss: result rows"
+    );
+    tanh_gauss_fwd_mv(a, out, eps, res, ls_min, ls_max);
+}
+
+/// Backward of [`tanh_gauss_fwd`] given the forward result `res` and its gradient `dres`.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn tanh_gauss_bwd_body(
+    a: usize,
+    out: &[f32],
+    eps: &[f32],
+    res: &[f32],
+    dres: &[f32],
+    dout: &mut [f32],
+    ls_min: f32,
+    ls_max: f32,
+) {
+    let rows = out.chunks_exact(2 * a).zip(eps.chunks_exact(a));
+    let rs = res.chunks_exact(a + 1).zip(dres.chunks_exact(a + 1));
+    for (((o, e), (r, dr)), g) in rows.zip(rs).zip(dout.chunks_exact_mut(2 * a)) {
+        let (_, raw) = o.split_at(a);
+        let (gmu, gls) = g.split_at_mut(a);
+        let dlp = dr[a];
+        for j in 0..a {
+            let inside = raw[j] >= ls_min && raw[j] <= ls_max;
+            let ls = raw[j].clamp(ls_min, ls_max);
+            let t = r[j];
+            let du = dr[j] * (1.0 - t * t) + dlp * 2.0 * t;
+            gmu[j] = du;
+            let dls = du * fast_exp(ls) * e[j] - dlp;
+            gls[j] = if inside { dls } else { 0.0 };
+        }
+    }
+}
+multiversion!(tanh_gauss_bwd_mv, tanh_gauss_bwd_body, (a: usize, out: &[f32], eps: &[f32], res: &[f32], dres: &[f32], dout: &mut [f32], ls_min: f32, ls_max: f32));
+
+/// See [`tanh_gauss_bwd_body`].
+#[allow(clippy::too_many_arguments)]
+pub fn tanh_gauss_bwd(
+    a: usize,
+    out: &[f32],
+    eps: &[f32],
+    res: &[f32],
+    dres: &[f32],
+    dout: &mut [f32],
+    ls_min: f32,
+    ls_max: f32,
+) {
+    assert_eq!(out.len(), dout.len(), "tanh-gauss: gradient length");
+    tanh_gauss_bwd_mv(a, out, eps, res, dres, dout, ls_min, ls_max);
+}
+
+// ---------------------------------------------------------------------------------------------
+// Optimiser and target updates.
+
+/// Hyper-parameters of one Adam step on one tensor (bias corrections precomputed).
+#[derive(Clone, Copy, Debug)]
+pub struct AdamStep {
+    pub lr: f32,
+    pub beta1: f32,
+    pub beta2: f32,
+    pub eps: f32,
+    /// L2 added to the gradient (PyTorch `Adam(weight_decay=..)`).
+    pub weight_decay: f32,
+    /// Decoupled decay (AdamW): `p -= lr * decay * p`.
+    pub decoupled_decay: f32,
+    /// `1 - beta1^t`.
+    pub bc1: f32,
+    /// `1 - beta2^t`.
+    pub bc2: f32,
+}
+
+#[inline(always)]
+fn adam_body(s: AdamStep, p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32]) {
+    let step = s.lr / s.bc1;
+    let inv_sqrt_bc2 = 1.0 / s.bc2.sqrt();
+    for (((pi, gi), mi), vi) in p.iter_mut().zip(g).zip(m.iter_mut()).zip(v.iter_mut()) {
+        let gr = gi + s.weight_decay * *pi;
+        let mn = s.beta1 * *mi + (1.0 - s.beta1) * gr;
+        let vn = s.beta2 * *vi + (1.0 - s.beta2) * gr * gr;
+        *mi = mn;
+        *vi = vn;
+        let denom = vn.sqrt() * inv_sqrt_bc2 + s.eps;
+        *pi = *pi * (1.0 - s.lr * s.decoupled_decay) - step * mn / denom;
+    }
+}
+multiversion!(adam_mv, adam_body, (s: AdamStep, p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32]));
+
+/// One Adam step in place over a flat tensor; splits across threads for large tensors.
+pub fn adam(s: AdamStep, p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32]) {
+    let len = p.len();
+    assert!(
+        g.len() == len && m.len() == len && v.len() == len,
+        "adam: lengths differ"
+    );
+    const CHUNK: usize = 1 << 15;
+    if len < 2 * CHUNK || rayon::current_num_threads() == 1 {
+        adam_mv(s, p, g, m, v);
+        return;
+    }
+    use rayon::prelude::*;
+    p.par_chunks_mut(CHUNK)
+        .zip(g.par_chunks(CHUNK))
+        .zip(m.par_chunks_mut(CHUNK))
+        .zip(v.par_chunks_mut(CHUNK))
+        .for_each(|(((p, g), m), v)| adam_mv(s, p, g, m, v));
+}
+
+/// `target = (1 - tau) * target + tau * source`.
+pub fn polyak(tau: f32, target: &mut [f32], source: &[f32]) {
+    assert_eq!(target.len(), source.len(), "polyak: lengths differ");
+    for (t, s) in target.iter_mut().zip(source) {
+        *t += tau * (s - *t);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fast_exp_matches_std() {
+        let mut worst = 0f32;
+        let mut x = -80.0f32;
+        while x < 80.0 {
+            let rel = ((fast_exp(x) - x.exp()) / x.exp()).abs();
+            worst = worst.max(rel);
+            x += 0.0137;
+        }
+        assert!(worst < 5e-7, "worst relative error {worst}");
+        assert!(fast_exp(-1000.0) >= 0.0 && fast_exp(-1000.0) < 1e-37);
+        assert!(fast_exp(1000.0).is_finite());
+    }
+
+    #[test]
+    fn tanh_and_sigmoid_match_std() {
+        let mut x = -30.0f32;
+        while x < 30.0 {
+            assert!((tanh_fast(x) - x.tanh()).abs() < 3e-7, "tanh({x})");
+            let s = 1.0 / (1.0 + (-x).exp());
+            assert!((sigmoid(x) - s).abs() < 3e-7, "sigmoid({x})");
+            x += 0.0173;
+        }
+    }
+}

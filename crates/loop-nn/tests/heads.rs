@@ -1,0 +1,173 @@
+//! The actor head, the log-variance bounds and the Gaussian NLL against direct computations.
+
+mod common;
+use candle_core::{Device, Tensor};
+use common::*;
+use loop_nn::{LogVarBounds, TanhGaussian, gaussian_nll, init_rng};
+
+fn softplus(x: f64) -> f64 {
+    x.max(0.0) + (-x.abs()).exp().ln_1p()
+}
+
+#[test]
+fn tanh_log_prob_matches_direct_computation() {
+    let low = [-2.0f32, 0.0];
+    let high = [2.0f32, 1.0];
+    let mut rng = init_rng(1);
+    let actor = TanhGaussian::new(3, &[32], &low, &high, &Device::Cpu, &mut rng).unwrap();
+    let obs = randn(&[64, 3], 2);
+    let eps = randn(&[64, 2], 3);
+    for generic_path in [false, true] {
+        let prev = loop_nn::force_generic(generic_path);
+        let s = actor.sample(&obs, &eps).unwrap();
+        let (mean, ls) = actor.mean_log_std(&obs).unwrap();
+        let (mean, ls, e) = (flat(&mean), flat(&ls), flat(&eps));
+        let (lp, act, unit) = (flat(&s.log_prob), flat(&s.action), flat(&s.unit_action));
+        #[allow(clippy::needless_range_loop)]
+        for r in 0..64 {
+            let mut direct = 0f64;
+            for j in 0..2 {
+                let i = r * 2 + j;
+                let (mu, sd) = (mean[i] as f64, (ls[i] as f64).exp());
+                let u = mu + sd * e[i] as f64;
+                // log N(u; mu, sd) - log(1 - tanh(u)^2), straight from the definitions.
+                let z = (u - mu) / sd;
+                direct += -0.5 * z * z - sd.ln() - 0.5 * (2.0 * std::f64::consts::PI).ln();
+                direct -= (1.0 - u.tanh().powi(2)).ln();
+                assert!((unit[i] as f64 - u.tanh()).abs() < 1e-5);
+                let scaled =
+                    u.tanh() * 0.5 * (high[j] - low[j]) as f64 + 0.5 * (high[j] + low[j]) as f64;
+                assert!((act[i] as f64 - scaled).abs() < 1e-5, "scaled action");
+                assert!(act[i] >= low[j] && act[i] <= high[j]);
+            }
+            assert!(
+                (lp[r] as f64 - direct).abs() < 1e-3 * (1.0 + direct.abs()),
+                "row {r}: log-prob {} vs direct {direct} (generic: {generic_path})",
+                lp[r]
+            );
+        }
+        loop_nn::force_generic(prev);
+    }
+}
+
+#[test]
+fn tanh_log_prob_stays_finite_where_the_naive_formula_fails() {
+    // |u| = 30: 1 - tanh(u)^2 is 0 in f32, the exact form is not.
+    let mut rng = init_rng(2);
+    let actor = TanhGaussian::new(1, &[4], &[-1.0], &[1.0], &Device::Cpu, &mut rng).unwrap();
+    let out = Tensor::from_vec(vec![30.0f32, -20.0, -30.0, -20.0], (2, 2), &Device::Cpu).unwrap();
+    let eps = Tensor::zeros((2, 1), candle_core::DType::F32, &Device::Cpu).unwrap();
+    for generic_path in [false, true] {
+        let prev = loop_nn::force_generic(generic_path);
+        let lp = flat(&actor.head(&out, &eps).unwrap().log_prob);
+        // log N(mu; mu, e^-20) + 2 (|u| - log 2 + softplus(-2|u|))
+        let expect = 20.0 - 0.5 * (2.0 * std::f64::consts::PI).ln()
+            + 2.0 * (30.0 - std::f64::consts::LN_2 + softplus(-60.0));
+        for v in lp {
+            assert!(((v as f64) - expect).abs() < 1e-3, "{v} vs {expect}");
+        }
+        loop_nn::force_generic(prev);
+    }
+}
+
+#[test]
+fn log_std_is_clamped_and_deterministic_action_is_tanh_mean() {
+    let mut rng = init_rng(3);
+    let actor = TanhGaussian::new(1, &[4], &[0.0], &[4.0], &Device::Cpu, &mut rng).unwrap();
+    // Raw log-std 5 -> 2, -40 -> -20.
+    let out = Tensor::from_vec(vec![0.3f32, 5.0, 0.3, -40.0], (2, 2), &Device::Cpu).unwrap();
+    let eps = Tensor::from_vec(vec![1.0f32, 1.0], (2, 1), &Device::Cpu).unwrap();
+    for generic_path in [false, true] {
+        let prev = loop_nn::force_generic(generic_path);
+        let unit = flat(&actor.head(&out, &eps).unwrap().unit_action);
+        assert!((unit[0] as f64 - (0.3 + 2f64.exp()).tanh()).abs() < 1e-5);
+        assert!((unit[1] as f64 - (0.3 + (-20f64).exp()).tanh()).abs() < 1e-6);
+        loop_nn::force_generic(prev);
+    }
+    let obs = randn(&[5, 1], 4);
+    let det = flat(&actor.deterministic(&obs).unwrap());
+    let (mean, _) = actor.mean_log_std(&obs).unwrap();
+    for (d, m) in det.iter().zip(flat(&mean)) {
+        assert!((d - (m.tanh() * 2.0 + 2.0)).abs() < 1e-6);
+    }
+}
+
+#[test]
+fn double_softplus_bounds_and_nll_match_direct_computation() {
+    let (lo, hi) = (-10.0f64, 0.5f64);
+    let bounds = LogVarBounds::fixed_default(2, &Device::Cpu).unwrap();
+    let out = (randn(&[3, 7, 4], 5) * 6.0).unwrap();
+    let y = randn(&[3, 7, 2], 6);
+    let o = flat(&out);
+    let t = flat(&y);
+    let mut direct = 0f64;
+    let mut lvs = Vec::new();
+    for e in 0..3 {
+        let mut member = 0f64;
+        for r in 0..7 {
+            for j in 0..2 {
+                let base = (e * 7 + r) * 4;
+                let mu = o[base + j] as f64;
+                let raw = o[base + 2 + j] as f64;
+                let lv = hi - softplus(hi - raw);
+                let lv = lo + softplus(lv - lo);
+                // The rule is soft at the top: min + softplus(max - min) exceeds max by ~e^-(max-min).
+                assert!(lv > lo && lv < hi + 1e-4);
+                lvs.push(lv as f32);
+                let d = mu - t[(e * 7 + r) * 2 + j] as f64;
+                member += d * d * (-lv).exp() + lv;
+            }
+        }
+        direct += member / 14.0;
+    }
+    let applied = flat(&bounds.apply(&out.narrow(2, 2, 2).unwrap()).unwrap());
+    assert_close("bounded logvar", &applied, &lvs, 1e-5, 1e-6);
+    let mut raw: Vec<f32> = flat(&out.narrow(2, 2, 2).unwrap().contiguous().unwrap());
+    bounds.apply_slice(&mut raw).unwrap();
+    assert_close("bounded logvar (slice)", &raw, &lvs, 1e-5, 1e-6);
+    for generic_path in [false, true] {
+        let prev = loop_nn::force_generic(generic_path);
+        let nll = gaussian_nll(&out, &y, &bounds)
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap() as f64;
+        assert!(
+            (nll - direct).abs() < 1e-4 * (1.0 + direct.abs()),
+            "nll {nll} vs {direct}"
+        );
+        loop_nn::force_generic(prev);
+    }
+}
+
+#[test]
+fn nll_fused_matches_generic_with_learnable_bounds_and_shared_targets() {
+    let bounds = LogVarBounds::new(5, -3.0, 1.0, true, &Device::Cpu).unwrap();
+    let out = candle_core::Var::from_tensor(&(randn(&[4, 50, 10], 7) * 3.0).unwrap()).unwrap();
+    let y = randn(&[50, 5], 8);
+    let run = || {
+        let l = gaussian_nll(out.as_tensor(), &y, &bounds).unwrap();
+        let g = l.backward().unwrap();
+        (
+            l.to_scalar::<f32>().unwrap(),
+            flat(g.get(out.as_tensor()).unwrap()),
+            flat(g.get(bounds.var().as_tensor()).unwrap()),
+        )
+    };
+    let (lf, gof, gbf) = run();
+    let (lg, gog, gbg) = generic(run);
+    assert!((lf - lg).abs() < 1e-4 * (1.0 + lg.abs()), "{lf} vs {lg}");
+    assert_close("dnll/dout", &gof, &gog, 1e-6, 1e-4);
+    assert_close("dnll/dbounds", &gbf, &gbg, 1e-5, 1e-4);
+}
+
+#[test]
+fn shape_errors_are_reported() {
+    let bounds = LogVarBounds::fixed_default(2, &Device::Cpu).unwrap();
+    let out = randn(&[3, 7, 5], 1);
+    let y = randn(&[3, 7, 2], 2);
+    let e = gaussian_nll(&out, &y, &bounds).unwrap_err().to_string();
+    assert!(e.contains("5 features"), "{e}");
+    assert!(LogVarBounds::new(2, 1.0, 0.0, false, &Device::Cpu).is_err());
+    let mut rng = init_rng(1);
+    assert!(TanhGaussian::new(2, &[4], &[1.0], &[0.0], &Device::Cpu, &mut rng).is_err());
+}
