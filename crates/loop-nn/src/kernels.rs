@@ -12,7 +12,7 @@ use crate::Activation;
 use gemm::Parallelism;
 
 /// Below this many multiply-adds a call runs on the calling thread only.
-const PAR_MIN_WORK: usize = 1 << 17;
+const PAR_MIN_WORK: usize = 1 << 20;
 
 /// Dimensions of one (ensemble) linear layer.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -49,6 +49,19 @@ impl Dims {
     fn x_member_offset(&self, e: usize) -> usize {
         if self.shared { 0 } else { e * self.n * self.k }
     }
+}
+
+/// A vector of `len` floats for a kernel that writes every element before anything reads it
+/// (skips the zeroing pass).
+pub(crate) fn output_vec(len: usize) -> Vec<f32> {
+    let mut v = Vec::with_capacity(len);
+    // SAFETY: f32 has no invalid bit patterns, and every caller overwrites all `len` elements
+    // before the vector is read.
+    #[allow(clippy::uninit_vec)]
+    unsafe {
+        v.set_len(len)
+    };
+    v
 }
 
 #[derive(Clone, Copy)]
@@ -163,9 +176,12 @@ pub fn fast_exp(x: f32) -> f32 {
     const LN2_HI: f32 = 0.693_145_75;
     const LN2_LO: f32 = 1.428_606_8e-6;
     let x = x.clamp(-87.0, 88.0);
-    // Round to nearest via the 1.5 * 2^23 trick.
-    let magic = 12_582_912.0f32;
-    let nf = (x * LOG2E + magic) - magic;
+    // Round x log2(e) to the nearest integer n by adding 1.5 * 2^23 + 127: the low mantissa
+    // bits of the sum then hold n + 127, which shifted into the exponent field is 2^n. (No
+    // float-to-int conversion, so the loop vectorises.)
+    const MAGIC: f32 = 12_582_912.0 + 127.0;
+    let t = x * LOG2E + MAGIC;
+    let nf = t - MAGIC;
     let r = (x - nf * LN2_HI) - nf * LN2_LO;
     // e^r on [-ln2/2, ln2/2], Taylor/minimax-quality degree-6 polynomial.
     let p = 1.0 / 720.0;
@@ -175,8 +191,7 @@ pub fn fast_exp(x: f32) -> f32 {
     let p = p * r + 0.5;
     let p = p * r + 1.0;
     let p = p * r + 1.0;
-    let bits = ((nf as i32 + 127) as u32) << 23;
-    p * f32::from_bits(bits)
+    p * f32::from_bits(t.to_bits() << 23)
 }
 
 #[inline(always)]
@@ -206,20 +221,30 @@ fn act_fwd(act: Activation, v: f32) -> f32 {
 /// receives the pre-activation.
 #[inline(always)]
 fn epilogue_body(act: Activation, y: &mut [f32], z: Option<&mut [f32]>, b: &[f32], m: usize) {
+    match act {
+        Activation::Identity => epilogue_act(|v| v, y, z, b, m),
+        Activation::Relu => epilogue_act(|v: f32| v.max(0.0), y, z, b, m),
+        Activation::Silu => epilogue_act(|v| v * sigmoid(v), y, z, b, m),
+        Activation::Tanh => epilogue_act(tanh_fast, y, z, b, m),
+    }
+}
+
+#[inline(always)]
+fn epilogue_act(f: impl Fn(f32) -> f32, y: &mut [f32], z: Option<&mut [f32]>, b: &[f32], m: usize) {
     match z {
         Some(z) => {
             for (yr, zr) in y.chunks_exact_mut(m).zip(z.chunks_exact_mut(m)) {
                 for ((yv, zv), bv) in yr.iter_mut().zip(zr.iter_mut()).zip(b) {
                     let v = *yv + bv;
                     *zv = v;
-                    *yv = act_fwd(act, v);
+                    *yv = f(v);
                 }
             }
         }
         None => {
             for yr in y.chunks_exact_mut(m) {
                 for (yv, bv) in yr.iter_mut().zip(b) {
-                    *yv = act_fwd(act, *yv + bv);
+                    *yv = f(*yv + bv);
                 }
             }
         }

@@ -147,7 +147,7 @@ impl CustomOp3 for FusedLinear {
         let x = cpu_slice(xs, xl, "linear input")?;
         let w = cpu_slice(ws, wl, "linear weight")?;
         let b = cpu_slice(bs, bl, "linear bias")?;
-        let mut y = vec![0f32; self.d.y_len()];
+        let mut y = kernels::output_vec(self.d.y_len());
         if self.save_z {
             let mut z = self.z.lock().expect("z lock");
             z.resize(self.d.y_len(), 0.0);
@@ -169,10 +169,10 @@ impl CustomOp3 for FusedLinear {
         let d = self.d;
         let grad = grad.contiguous()?;
         let (want_x, want_w, want_b) = (x.track_op(), w.track_op(), b.track_op());
-        let mut dx = want_x.then(|| vec![0f32; d.x_len()]);
-        let mut dw = want_w.then(|| vec![0f32; d.w_len()]);
+        let mut dx = want_x.then(|| kernels::output_vec(d.x_len()));
+        let mut dw = want_w.then(|| kernels::output_vec(d.w_len()));
         let mut db = want_b.then(|| vec![0f32; d.b_len()]);
-        let mut dz = vec![0f32; d.y_len()];
+        let mut dz = kernels::output_vec(d.y_len());
         let z = self.z.lock().expect("z lock");
         if self.act == Activation::Silu && z.len() != d.y_len() {
             bail!("fused linear backward: pre-activation was not saved");
