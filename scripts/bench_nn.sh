@@ -7,16 +7,20 @@
 # PyTorch is not a project dependency: install it outside the repository, e.g.
 #   pip install --target /work/torch-py torch==2.15.0
 # and set TORCH_PYTHONPATH (default /work/torch-py). Without torch only our side is printed.
-# Both sides run with 2 threads and the same glibc malloc settings (BENCH_GLIBC_TUNABLES, which
+# Both sides run with $THREADS threads (default 2) and the same glibc malloc settings (BENCH_GLIBC_TUNABLES, which
 # keep freed buffers in the heap instead of returning them to the kernel; set it empty to use
-# glibc's defaults). The machine is shared: compare the ratios of one round, and the spread
+# glibc's defaults). PyTorch's OpenMP threads wait passively (OMP_WAIT_POLICY=PASSIVE, override
+# with TORCH_OMP_WAIT_POLICY): on a busy machine its default spin-waiting made W1-W3 2-5x slower
+# here, and the passive setting is the stronger baseline. loop-nn's bench sets
+# CANDLE_NUM_THREADS=1 (loop_nn::init_threading). The machine is shared: compare the ratios of one round, and the spread
 # across rounds.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ROUNDS=${1:-2}
 TARGET=${CARGO_TARGET_DIR:-target}
 TORCH_PYTHONPATH=${TORCH_PYTHONPATH:-/work/torch-py}
-export RAYON_NUM_THREADS=2
+THREADS=${THREADS:-2}
+export RAYON_NUM_THREADS=$THREADS
 export GLIBC_TUNABLES=${BENCH_GLIBC_TUNABLES-glibc.malloc.mmap_threshold=268435456:glibc.malloc.trim_threshold=536870912}
 OUT=$(mktemp -d)
 trap 'rm -rf "$OUT"' EXIT
@@ -46,7 +50,8 @@ for d in sorted(os.listdir(root)):
 PY
   if [ "$have_torch" = 1 ]; then
     echo "round $r: PyTorch" >&2
-    PYTHONPATH=$TORCH_PYTHONPATH python3 scripts/bench_torch_nn.py --threads 2 --warmup 1 --measure 4 2>/dev/null \
+    OMP_WAIT_POLICY=${TORCH_OMP_WAIT_POLICY-PASSIVE} PYTHONPATH=$TORCH_PYTHONPATH \
+      python3 scripts/bench_torch_nn.py --threads "$THREADS" --warmup 1 --measure 4 2>/dev/null \
       | python3 -c "import sys, json
 for l in sys.stdin:
     d = json.loads(l); d['round'] = $r; print(json.dumps(d))" >>"$OUT/torch.jsonl"

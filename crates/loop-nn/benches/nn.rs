@@ -3,7 +3,7 @@
 //! generic ops (`*/generic`, for reference).
 
 use candle_core::{Device, Tensor, Var};
-use criterion::{Criterion, criterion_group, criterion_main};
+use criterion::{Criterion, criterion_group};
 use loop_nn::{
     Activation, Adam, AdamConfig, EnsembleMlp, InferenceWorkspace, LogVarBounds, ParamGroup,
     TanhGaussian, TwinQ, force_generic, gaussian_nll, init_rng,
@@ -213,4 +213,10 @@ fn w3(c: &mut Criterion) {
 }
 
 criterion_group!(benches, w1, w2, w3);
-criterion_main!(benches);
+
+fn main() {
+    // SAFETY: first thing in main, no other thread exists yet.
+    unsafe { loop_nn::init_threading(None) };
+    benches();
+    Criterion::default().configure_from_args().final_summary();
+}

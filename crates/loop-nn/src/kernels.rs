@@ -541,23 +541,71 @@ pub fn fast_softplus(x: f32) -> f32 {
     x.max(0.0) + 2.0 * t * p
 }
 
-/// Sum over `[E, n, D]` of `(mu - y)^2 exp(-lv) + lv`, with `out` `[E, n, 2D]` holding
+#[inline(always)]
+fn bounded_logvar(raw: f32, lo: f32, hi: f32) -> (f32, f32, f32) {
+    // Returns (lv, a, b) with a = hi - raw and b = lv1 - lo, for the backward pass.
+    let a = hi - raw;
+    let lv1 = hi - fast_softplus(a);
+    let b = lv1 - lo;
+    (lo + fast_softplus(b), a, b)
+}
+
+/// Per-element `(mu - y)^2 exp(-lv) + lv` of one row into `per` (`[D]`), with `out` holding
 /// `mu` then the raw log-variance, bounded by the double-softplus rule with `lo`/`hi` `[D]`.
 #[inline(always)]
-fn nll_fwd_body(d: usize, out: &[f32], y: &[f32], lo: &[f32], hi: &[f32]) -> f64 {
-    let mut total = 0f64;
-    for (o, t) in out.chunks_exact(2 * d).zip(y.chunks_exact(d)) {
-        let (mu, raw) = o.split_at(d);
-        let mut row = 0f32;
-        for j in 0..d {
-            let lv1 = hi[j] - fast_softplus(hi[j] - raw[j]);
-            let lv = lo[j] + fast_softplus(lv1 - lo[j]);
-            let diff = mu[j] - t[j];
-            row += diff * diff * fast_exp(-lv) + lv;
-        }
-        total += row as f64;
+fn nll_row(o: &[f32], t: &[f32], lo: &[f32], hi: &[f32], per: &mut [f32]) {
+    let d = per.len();
+    let (mu, raw) = o.split_at(d);
+    for (((((p, m), r), y), l), h) in per.iter_mut().zip(mu).zip(raw).zip(t).zip(lo).zip(hi) {
+        let (lv, _, _) = bounded_logvar(*r, *l, *h);
+        let diff = m - y;
+        *p = diff * diff * fast_exp(-lv) + lv;
     }
+}
+
+/// Sum of `xs` with 16 independent partial sums (vectorises; f64 across chunks).
+#[inline(always)]
+fn sum16(xs: &[f32]) -> f64 {
+    let mut acc = [0f32; 16];
+    let mut chunks = xs.chunks_exact(16);
+    for c in &mut chunks {
+        for (a, v) in acc.iter_mut().zip(c) {
+            *a += v;
+        }
+    }
+    let mut total: f64 = chunks.remainder().iter().map(|&v| v as f64).sum();
+    total += acc.iter().map(|&v| v as f64).sum::<f64>();
     total
+}
+
+#[inline(always)]
+fn nll_fwd_inner(
+    d: usize,
+    out: &[f32],
+    y: &[f32],
+    lo: &[f32],
+    hi: &[f32],
+    per: &mut [f32],
+    acc: &mut f64,
+) {
+    // Rows are processed in blocks so that the per-element pass and the sum both vectorise.
+    let rows_per_block = (per.len() / d).max(1);
+    let mut total = 0f64;
+    for (ob, tb) in out
+        .chunks(2 * d * rows_per_block)
+        .zip(y.chunks(d * rows_per_block))
+    {
+        let rows = tb.len() / d;
+        for ((o, t), p) in ob
+            .chunks_exact(2 * d)
+            .zip(tb.chunks_exact(d))
+            .zip(per.chunks_exact_mut(d))
+        {
+            nll_row(o, t, lo, hi, p);
+        }
+        total += sum16(&per[..rows * d]);
+    }
+    *acc = total;
 }
 
 /// Gradients of `scale *` [`nll_fwd`]'s sum: into `dout` (`[E, n, 2D]`), and accumulated into
@@ -582,37 +630,48 @@ fn nll_bwd_body(
     {
         let (mu, raw) = o.split_at(d);
         let (gmu, graw) = g.split_at_mut(d);
-        for j in 0..d {
-            let a = hi[j] - raw[j];
-            let lv1 = hi[j] - fast_softplus(a);
-            let bb = lv1 - lo[j];
-            let lv = lo[j] + fast_softplus(bb);
+        let it = mu.iter().zip(raw).zip(t).zip(lo).zip(hi);
+        let gt = gmu
+            .iter_mut()
+            .zip(graw.iter_mut())
+            .zip(dlo.iter_mut())
+            .zip(dhi.iter_mut());
+        for (((((m, r), y), l), h), (((gm, gr), dl), dh)) in it.zip(gt) {
+            let (lv, a, b) = bounded_logvar(*r, *l, *h);
             let inv = fast_exp(-lv);
-            let diff = mu[j] - t[j];
+            let diff = m - y;
             let sa = sigmoid(a);
-            let sb = sigmoid(bb);
+            let sb = sigmoid(b);
             let dlv = scale * (1.0 - diff * diff * inv);
-            gmu[j] = scale * 2.0 * diff * inv;
-            graw[j] = dlv * sb * sa;
-            dhi[j] += dlv * sb * (1.0 - sa);
-            dlo[j] += dlv * (1.0 - sb);
+            *gm = scale * 2.0 * diff * inv;
+            *gr = dlv * sb * sa;
+            *dh += dlv * sb * (1.0 - sa);
+            *dl += dlv * (1.0 - sb);
         }
     }
 }
 
-multiversion!(nll_fwd_mv, nll_fwd_inner, (d: usize, out: &[f32], y: &[f32], lo: &[f32], hi: &[f32], acc: &mut f64));
-#[inline(always)]
-fn nll_fwd_inner(d: usize, out: &[f32], y: &[f32], lo: &[f32], hi: &[f32], acc: &mut f64) {
-    *acc = nll_fwd_body(d, out, y, lo, hi);
-}
+multiversion!(nll_fwd_mv, nll_fwd_inner, (d: usize, out: &[f32], y: &[f32], lo: &[f32], hi: &[f32], per: &mut [f32], acc: &mut f64));
 multiversion!(nll_bwd_mv, nll_bwd_body, (d: usize, out: &[f32], y: &[f32], lo: &[f32], hi: &[f32], scale: f32, dout: &mut [f32], dlo: &mut [f32], dhi: &mut [f32]));
 
-/// See [`nll_fwd_body`]: the plain sum (no averaging).
+/// Sum over `[E, n, D]` of `(mu - y)^2 exp(-lv) + lv` (no averaging), `out` `[E, n, 2D]`.
 pub fn nll_fwd(d: usize, out: &[f32], y: &[f32], lo: &[f32], hi: &[f32]) -> f64 {
     assert_eq!(out.len(), 2 * y.len(), "nll: outputs and targets");
     assert!(lo.len() == d && hi.len() == d, "nll: bounds");
+    // A small scratch block (a few KiB on the stack).
+    let mut per = [0f32; 1024];
+    let block = if d <= per.len() {
+        (per.len() / d) * d
+    } else {
+        0
+    };
     let mut acc = 0.0;
-    nll_fwd_mv(d, out, y, lo, hi, &mut acc);
+    if block == 0 {
+        let mut v = vec![0f32; d];
+        nll_fwd_mv(d, out, y, lo, hi, &mut v, &mut acc);
+    } else {
+        nll_fwd_mv(d, out, y, lo, hi, &mut per[..block], &mut acc);
+    }
     acc
 }
 
@@ -631,6 +690,10 @@ pub fn nll_bwd(
 ) {
     assert_eq!(out.len(), 2 * y.len(), "nll: outputs and targets");
     assert_eq!(out.len(), dout.len(), "nll: gradient length");
+    assert!(
+        lo.len() == d && hi.len() == d && dlo.len() == d && dhi.len() == d,
+        "nll: bounds"
+    );
     dlo.fill(0.0);
     dhi.fill(0.0);
     nll_bwd_mv(d, out, y, lo, hi, scale, dout, dlo, dhi);

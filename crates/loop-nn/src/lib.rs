@@ -96,6 +96,30 @@ impl Activation {
     }
 }
 
+/// Sets up threads for the fused kernels; call it first thing in `main`.
+///
+/// The kernels split rows across rayon's global pool (`threads` workers, default: rayon's own
+/// choice, `RAYON_NUM_THREADS` or the core count). candle runs large elementwise ops on a second,
+/// spinning pool of its own; on a small machine the two pools fight over the cores (measured:
+/// W2 41 ms vs 13 ms, W3 50 ms vs 27 ms on 2 busy cores), so unless `CANDLE_NUM_THREADS` is
+/// already set this sets it to 1, which makes candle run those ops on the calling thread.
+///
+/// # Safety
+/// It sets an environment variable: call it before any other thread exists (and before the
+/// first candle op).
+pub unsafe fn init_threading(threads: Option<usize>) {
+    if std::env::var_os("CANDLE_NUM_THREADS").is_none() {
+        // SAFETY: the caller guarantees no other thread is running.
+        unsafe { std::env::set_var("CANDLE_NUM_THREADS", "1") };
+    }
+    if let Some(n) = threads {
+        // An already built global pool is kept (that is the only possible error).
+        let _ = rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build_global();
+    }
+}
+
 thread_local! {
     static FORCE_GENERIC: Cell<bool> = const { Cell::new(false) };
 }
