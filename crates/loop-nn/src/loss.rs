@@ -82,6 +82,29 @@ impl LogVarBounds {
         Ok(())
     }
 
+    /// In place on raw ensemble outputs `[rows, 2 * dim]` (mean, then raw log-variance, as
+    /// [`crate::EnsembleMlp::infer`] writes them): bounds the log-variance half of every row and
+    /// leaves the means alone. No allocation.
+    pub fn apply_to_outputs(&self, out: &mut [f32]) -> Result<()> {
+        let d = self.dim;
+        if !out.len().is_multiple_of(2 * d) {
+            return Err(Error::Config(format!(
+                "apply_to_outputs: {} floats is not a whole number of rows of 2 x {d}",
+                out.len()
+            )));
+        }
+        crate::ops::with_slice(self.bounds.as_tensor(), "log-variance bounds", |b| {
+            let (mn, mx) = b.split_at(d);
+            for row in out.chunks_exact_mut(2 * d) {
+                for ((v, lo), hi) in row[d..].iter_mut().zip(mn).zip(mx) {
+                    let lv = hi - softplus_f32(hi - *v);
+                    *v = lo + softplus_f32(lv - lo);
+                }
+            }
+        })?;
+        Ok(())
+    }
+
     /// `BOUNDS_PENALTY * (sum(max) - sum(min))` when learnable, else `None`.
     pub fn penalty(&self) -> Result<Option<Tensor>> {
         if !self.learnable {

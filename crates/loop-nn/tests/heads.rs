@@ -125,6 +125,20 @@ fn double_softplus_bounds_and_nll_match_direct_computation() {
     let mut raw: Vec<f32> = flat(&out.narrow(2, 2, 2).unwrap().contiguous().unwrap());
     bounds.apply_slice(&mut raw).unwrap();
     assert_close("bounded logvar (slice)", &raw, &lvs, 1e-5, 1e-6);
+    // On whole output rows: means untouched, log-variances bounded.
+    let mut rows = o.clone();
+    bounds.apply_to_outputs(&mut rows).unwrap();
+    for (r, (got, orig)) in rows.chunks_exact(4).zip(o.chunks_exact(4)).enumerate() {
+        assert_eq!(&got[..2], &orig[..2], "means changed");
+        assert_close(
+            "bounded logvar (rows)",
+            &got[2..],
+            &lvs[r * 2..r * 2 + 2],
+            1e-5,
+            1e-6,
+        );
+    }
+    assert!(bounds.apply_to_outputs(&mut rows[..3]).is_err());
     for generic_path in [false, true] {
         let prev = loop_nn::force_generic(generic_path);
         let nll = gaussian_nll(&out, &y, &bounds)
