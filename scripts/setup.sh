@@ -40,6 +40,16 @@ if [ ! -f "$RPATH_CONFIG" ] || [ "$(cat "$RPATH_CONFIG")" != "$RPATH_TEXT" ]; th
   printf '%s\n' "$RPATH_TEXT" > "$RPATH_CONFIG"
 fi
 
+# A TrueType font for the text of learning-curve plots (Debian's DejaVu Sans).
+if [ ! -f /usr/share/fonts/truetype/dejavu/DejaVuSans.ttf ] && [ -z "${LOOP_RL_FONT:-}" ]; then
+  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+    echo "setup: installing fonts-dejavu-core (plot text)"
+    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq fonts-dejavu-core >/dev/null
+  else
+    echo "setup: warning: no DejaVu Sans font; plots need it: sudo apt-get install fonts-dejavu-core, or set LOOP_RL_FONT=/path/to/font.ttf" >&2
+  fi
+fi
+
 for component in rustfmt clippy; do
   if ! cargo "${component/rustfmt/fmt}" --version >/dev/null 2>&1; then
     rustup component add "$component"

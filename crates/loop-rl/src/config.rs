@@ -46,7 +46,7 @@ pub struct Config {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RunConfig {
-    /// Algorithm: `random` (uniform-random policy through the same loop and evaluation).
+    /// Algorithm: `sac`, or `random` (a uniform-random policy through the same loop and evaluation).
     pub algo: String,
     /// Master seed; every random stream (env, buffer, planner, init) is derived from it.
     pub seed: u64,
@@ -354,7 +354,7 @@ impl Default for SafeConfig {
 }
 
 /// The algorithms `run.algo` accepts.
-pub const ALGOS: &[&str] = &["random"];
+pub const ALGOS: &[&str] = &["random", "sac"];
 
 /// Named partial configs: (name, what it is, TOML).
 pub const PRESETS: &[(&str, &str, &str)] = &[

@@ -10,6 +10,7 @@ use ndarray::{Array1, Array2};
 use loop_rl::agents;
 use loop_rl::config::{Config, ConfigBuilder, PRESETS};
 use loop_rl::io::{Npz, read_npy};
+use loop_rl::report::plot;
 use loop_rl::rollout::rollout;
 use loop_rl::seeding::Seeds;
 use loop_rl::train::{
@@ -67,7 +68,7 @@ struct ConfigArgs {
 
 #[derive(Args)]
 struct TrainArgs {
-    /// Algorithm (run.algo): `random`.
+    /// Algorithm (run.algo): `sac` or `random`.
     #[arg(long)]
     algo: Option<String>,
     /// Task id (env.id), e.g. Pendulum-v1 (`loop-rl env list`).
@@ -190,6 +191,7 @@ fn cmd_train(args: TrainArgs) -> anyhow::Result<()> {
             (config, run, None)
         }
     };
+    set_threads(config.run.threads)?;
     let spec = build_env(&config)?.spec().clone();
     let mut agent = agents::build(&config, &spec)?;
     init_log(&run.log_file())?;
@@ -203,6 +205,14 @@ fn cmd_train(args: TrainArgs) -> anyhow::Result<()> {
     .context("installing the Ctrl-C handler")?;
 
     let summary = train_online(&config, agent.as_mut(), &run, resume, &train::INTERRUPTED)?;
+    // A missing font must not cost the run its exit status: the metrics are already written.
+    let plots = match plot::plot_run(&run.path, &spec.id, &config.run.algo, config.run.seed) {
+        Ok(paths) => paths,
+        Err(e) => {
+            eprintln!("warning: no learning-curve plot: {e}");
+            Vec::new()
+        }
+    };
     let result = match (summary.final_eval_return, summary.final_eval_std) {
         (Some(m), Some(s)) => format!("final evaluation return {m:.2} ± {s:.2}"),
         _ => "no evaluation in this session".into(),
@@ -222,6 +232,9 @@ fn cmd_train(args: TrainArgs) -> anyhow::Result<()> {
     println!("  metrics:    {}", run.path.join("metrics.csv").display());
     println!("  config:     {}", run.path.join("config.toml").display());
     println!("  log:        {}", run.log_file().display());
+    for p in &plots {
+        println!("  plot:       {}", p.display());
+    }
     if let Some(ckpt) = &summary.checkpoint {
         println!("  checkpoint: {}", ckpt.display());
     }
@@ -235,6 +248,7 @@ fn cmd_train(args: TrainArgs) -> anyhow::Result<()> {
 fn cmd_eval(args: EvalArgs) -> anyhow::Result<()> {
     let (_run, config) = RunDir::open(&args.run)?;
     let (checkpoint, state) = checkpoint::latest(&args.run)?;
+    set_threads(config.run.threads)?;
     let mut env = build_env(&config)?;
     let mut agent = agents::build(&config, env.spec())?;
     agent.load(&checkpoint, false)?;
@@ -260,6 +274,14 @@ fn cmd_eval(args: EvalArgs) -> anyhow::Result<()> {
         println!("  episode {k}: return {r:.2}, length {l}");
     }
     Ok(())
+}
+
+/// The numerical kernels run on rayon's global pool: size it once per process.
+fn set_threads(threads: usize) -> anyhow::Result<()> {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build_global()
+        .context("starting the thread pool")
 }
 
 fn init_log(path: &Path) -> anyhow::Result<()> {
@@ -350,6 +372,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
 }
 
 fn main() -> ExitCode {
+    // SAFETY: first thing in main, before any other thread exists.
+    unsafe { loop_nn::init_threading(None) };
     match run(Cli::parse()) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

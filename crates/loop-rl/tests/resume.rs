@@ -1,63 +1,14 @@
 //! Interrupting a run and resuming it from its checkpoint gives the same metrics as a run that was
 //! never interrupted (wall-clock columns aside).
 
-use std::path::Path;
-use std::sync::atomic::{AtomicBool, Ordering};
+mod common;
 
-use loop_rl::agents::{self, Agent, Transition};
-use loop_rl::report::Row;
+use std::sync::atomic::AtomicBool;
+
+use common::{StopAt, seeded_metrics};
+use loop_rl::agents;
 use loop_rl::train::{Resume, RunDir, build_env, checkpoint, train_online};
 use loop_rl::{Config, ConfigBuilder};
-
-/// Wraps an agent and raises the stop flag when the loop reaches `stop_at`.
-struct StopAt<'a> {
-    inner: Box<dyn Agent>,
-    stop_at: usize,
-    flag: &'a AtomicBool,
-}
-
-impl Agent for StopAt<'_> {
-    fn metric_columns(&self) -> Vec<&'static str> {
-        self.inner.metric_columns()
-    }
-    fn act(&mut self, obs: &[f64], step: usize, action: &mut [f32]) -> loop_rl::Result<()> {
-        if step + 1 == self.stop_at {
-            self.flag.store(true, Ordering::SeqCst);
-        }
-        self.inner.act(obs, step, action)
-    }
-    fn act_eval(&mut self, obs: &[f64], action: &mut [f32]) -> loop_rl::Result<()> {
-        self.inner.act_eval(obs, action)
-    }
-    fn observe(&mut self, t: &Transition<'_>) -> loop_rl::Result<()> {
-        self.inner.observe(t)
-    }
-    fn take_metrics(&mut self) -> Row {
-        self.inner.take_metrics()
-    }
-    fn save(&self, dir: &Path, with_buffer: bool) -> loop_rl::Result<()> {
-        self.inner.save(dir, with_buffer)
-    }
-    fn load(&mut self, dir: &Path, with_buffer: bool) -> loop_rl::Result<()> {
-        self.inner.load(dir, with_buffer)
-    }
-}
-
-/// metrics.csv without the wall-clock columns.
-pub fn seeded_metrics(dir: &Path) -> Vec<String> {
-    let csv = std::fs::read_to_string(dir.join("metrics.csv")).unwrap();
-    let mut lines = csv.lines();
-    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let keep: Vec<usize> = (0..header.len())
-        .filter(|i| !loop_rl::train::online::WALL_CLOCK_COLUMNS.contains(&header[*i]))
-        .collect();
-    lines
-        .map(|l| {
-            let cells: Vec<&str> = l.split(',').collect();
-            keep.iter().map(|i| cells[*i]).collect::<Vec<_>>().join(",")
-        })
-        .collect()
-}
 
 fn config(env: &str) -> Config {
     ConfigBuilder::new()

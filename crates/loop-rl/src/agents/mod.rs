@@ -2,8 +2,10 @@
 //! is the same for all of them.
 
 pub mod random;
+pub mod sac;
 
 pub use random::RandomAgent;
+pub use sac::SacAgent;
 
 use std::path::Path;
 
@@ -21,6 +23,12 @@ pub fn build(config: &Config, spec: &EnvSpec) -> Result<Box<dyn Agent>> {
             &spec.action_space,
             seeds.rng("policy"),
         ))),
+        "sac" => Ok(Box::new(SacAgent::new(
+            &config.sac,
+            spec.obs_dim(),
+            &spec.action_space,
+            &seeds,
+        )?)),
         other => Err(Error::Input(format!(
             "run.algo `{other}` is not implemented"
         ))),

@@ -1,5 +1,6 @@
-//! What a run writes for people: metrics files (CSV + JSONL).
+//! What a run writes for people: metrics files (CSV + JSONL) and learning-curve plots.
 
 pub mod metrics;
+pub mod plot;
 
 pub use metrics::{MetricsWriter, Row};

@@ -1,0 +1,366 @@
+//! Soft Actor-Critic (Haarnoja et al. 2018; spec §2.2, appendix C.2): twin critics with the
+//! minimum of the polyak targets, a tanh-Gaussian actor, and a temperature learned towards the
+//! target entropy −scale·|A|. The learner is also LOOP's terminal-value learner: `update` takes
+//! whatever transitions are in the buffer, whoever collected them.
+
+use std::path::Path;
+
+use loop_envs::BoxSpace;
+use loop_nn::{
+    Adam, AdamConfig, Device, InferenceWorkspace, Params, TanhGaussian, Tensor, TwinQ, Var,
+};
+use rand::Rng;
+use rand_distr::{Distribution, StandardNormal};
+use rand_pcg::Pcg64;
+use serde::{Deserialize, Serialize};
+
+use super::{Agent, Transition};
+use crate::buffer::{Batch, ReplayBuffer};
+use crate::config::SacConfig;
+use crate::error::{Error, Result};
+use crate::report::Row;
+use crate::seeding::Seeds;
+use crate::train::checkpoint::{read_json, write_json};
+
+fn nn(e: impl std::fmt::Display) -> Error {
+    Error::Input(format!("network: {e}"))
+}
+
+/// Running means of the update statistics since the last evaluation.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+struct Stats {
+    n: usize,
+    q_loss: f64,
+    pi_loss: f64,
+    alpha: f64,
+    entropy: f64,
+    q_mean: f64,
+}
+
+/// The random streams and counters a checkpoint must restore.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct SacState {
+    /// Minibatch sampling.
+    sample_rng: Pcg64,
+    /// Reparameterisation noise of the updates.
+    update_rng: Pcg64,
+    /// Exploration: random actions before `start_steps`, policy noise after.
+    act_rng: Pcg64,
+    /// Fractional update credit (for `updates_per_step` below 1 or not an integer).
+    update_credit: f64,
+    steps_seen: usize,
+    updates: u64,
+    stats: Stats,
+}
+
+pub struct SacAgent {
+    cfg: SacConfig,
+    low: Vec<f32>,
+    high: Vec<f32>,
+    obs_dim: usize,
+    act_dim: usize,
+    device: Device,
+    actor: TanhGaussian,
+    critics: TwinQ,
+    log_alpha: Var,
+    target_entropy: f64,
+    actor_opt: Adam,
+    critic_opt: Adam,
+    alpha_opt: Adam,
+    buffer: ReplayBuffer,
+    batch: Batch,
+    state: SacState,
+    // Scratch for acting on one observation without allocating.
+    obs32: Vec<f32>,
+    actor_out: Vec<f32>,
+    ws: InferenceWorkspace,
+}
+
+impl SacAgent {
+    pub fn new(
+        cfg: &SacConfig,
+        obs_dim: usize,
+        action_space: &BoxSpace,
+        seeds: &Seeds,
+    ) -> Result<Self> {
+        let device = Device::Cpu;
+        let low: Vec<f32> = action_space.low.iter().map(|v| *v as f32).collect();
+        let high: Vec<f32> = action_space.high.iter().map(|v| *v as f32).collect();
+        let act_dim = low.len();
+        let mut init = seeds.rng("init");
+        let actor = TanhGaussian::new(obs_dim, &cfg.actor_hidden, &low, &high, &device, &mut init)
+            .map_err(nn)?;
+        let critics =
+            TwinQ::new(obs_dim + act_dim, &cfg.critic_hidden, &device, &mut init).map_err(nn)?;
+        let log_alpha = Var::new(cfg.init_log_alpha as f32, &device).map_err(nn)?;
+        let actor_opt =
+            Adam::plain(actor.params().vars(), AdamConfig::with_lr(cfg.actor_lr)).map_err(nn)?;
+        let critic_opt = Adam::plain(
+            critics.trainable().vars(),
+            AdamConfig::with_lr(cfg.critic_lr),
+        )
+        .map_err(nn)?;
+        let alpha_opt =
+            Adam::plain(vec![log_alpha.clone()], AdamConfig::with_lr(cfg.alpha_lr)).map_err(nn)?;
+        Ok(Self {
+            target_entropy: -cfg.target_entropy_scale * act_dim as f64,
+            cfg: cfg.clone(),
+            obs_dim,
+            act_dim,
+            actor,
+            critics,
+            log_alpha,
+            actor_opt,
+            critic_opt,
+            alpha_opt,
+            buffer: ReplayBuffer::new(cfg.buffer_size, obs_dim, act_dim),
+            batch: Batch::new(cfg.batch_size, obs_dim, act_dim),
+            state: SacState {
+                sample_rng: seeds.rng("buffer"),
+                update_rng: seeds.rng("sac-update"),
+                act_rng: seeds.rng("explore"),
+                update_credit: 0.0,
+                steps_seen: 0,
+                updates: 0,
+                stats: Stats::default(),
+            },
+            obs32: vec![0.0; obs_dim],
+            actor_out: vec![0.0; 2 * act_dim],
+            ws: InferenceWorkspace::new(),
+            low,
+            high,
+            device,
+        })
+    }
+
+    pub fn buffer(&self) -> &ReplayBuffer {
+        &self.buffer
+    }
+
+    pub fn actor(&self) -> &TanhGaussian {
+        &self.actor
+    }
+
+    pub fn critics(&self) -> &TwinQ {
+        &self.critics
+    }
+
+    pub fn alpha(&self) -> f64 {
+        self.log_alpha
+            .as_tensor()
+            .to_scalar::<f32>()
+            .map(|v| (v as f64).exp())
+            .unwrap_or(f64::NAN)
+    }
+
+    /// Raw actor outputs (mean, log-std) for one observation.
+    fn actor_forward(&mut self, obs: &[f64]) -> Result<()> {
+        for (d, s) in self.obs32.iter_mut().zip(obs) {
+            *d = *s as f32;
+        }
+        self.actor
+            .net()
+            .infer(&self.obs32, 1, &mut self.actor_out, &mut self.ws)
+            .map_err(nn)
+    }
+
+    fn scale(&self, unit: f32, j: usize) -> f32 {
+        let (lo, hi) = (self.low[j], self.high[j]);
+        0.5 * (hi - lo) * unit + 0.5 * (hi + lo)
+    }
+
+    /// One gradient step on critics, actor and temperature.
+    pub fn update(&mut self) -> Result<()> {
+        self.buffer
+            .sample_into(&mut self.state.sample_rng, &mut self.batch);
+        let (b, o, a) = (self.cfg.batch_size, self.obs_dim, self.act_dim);
+        let dev = &self.device;
+        let obs = Tensor::from_slice(&self.batch.obs, (b, o), dev).map_err(nn)?;
+        let act = Tensor::from_slice(&self.batch.actions, (b, a), dev).map_err(nn)?;
+        let rew = Tensor::from_slice(&self.batch.rewards, b, dev).map_err(nn)?;
+        let next = Tensor::from_slice(&self.batch.next_obs, (b, o), dev).map_err(nn)?;
+        let not_done: Vec<f32> = self.batch.terminated.iter().map(|t| 1.0 - t).collect();
+        let not_done = Tensor::from_vec(not_done, b, dev).map_err(nn)?;
+        let log_alpha = self.log_alpha.as_tensor().to_scalar::<f32>().map_err(nn)? as f64;
+        let alpha = log_alpha.exp();
+
+        // Critic target: r + γ (1 − terminated) (min Q'(s', a') − α log π(a'|s')), a' ~ π(·|s').
+        let eps = self
+            .actor
+            .noise(b, dev, &mut self.state.update_rng)
+            .map_err(nn)?;
+        let next_pi = self.actor.sample_detached(&next, &eps).map_err(nn)?;
+        let next_in = Tensor::cat(&[&next, &next_pi.action.detach()], 1).map_err(nn)?;
+        let q_next = self.critics.min_target(&next_in).map_err(nn)?;
+        let soft = (q_next - (next_pi.log_prob.detach() * alpha).map_err(nn)?).map_err(nn)?;
+        let y = (rew + ((soft * not_done).map_err(nn)? * self.cfg.gamma).map_err(nn)?)
+            .map_err(nn)?
+            .detach();
+        let q = self
+            .critics
+            .forward(&Tensor::cat(&[&obs, &act], 1).map_err(nn)?)
+            .map_err(nn)?;
+        let err = q.broadcast_sub(&y.unsqueeze(0).map_err(nn)?).map_err(nn)?;
+        // Sum over the two critics of each one's mean squared error.
+        let q_loss = err
+            .sqr()
+            .map_err(nn)?
+            .mean(1)
+            .map_err(nn)?
+            .sum_all()
+            .map_err(nn)?;
+        self.critic_opt.backward_step(&q_loss).map_err(nn)?;
+
+        // Actor: minimise E[α log π(a|s) − min Q(s, a)], a reparameterised, critics constant.
+        let eps = self
+            .actor
+            .noise(b, dev, &mut self.state.update_rng)
+            .map_err(nn)?;
+        let pi = self.actor.sample(&obs, &eps).map_err(nn)?;
+        let pi_in = Tensor::cat(&[&obs, &pi.action], 1).map_err(nn)?;
+        let q_pi = self.critics.min_detached(&pi_in).map_err(nn)?;
+        let pi_loss = ((&pi.log_prob * alpha).map_err(nn)? - &q_pi)
+            .map_err(nn)?
+            .mean_all()
+            .map_err(nn)?;
+        self.actor_opt.backward_step(&pi_loss).map_err(nn)?;
+
+        // Temperature: minimise −log α · E[log π + target entropy].
+        let log_prob_mean = pi
+            .log_prob
+            .detach()
+            .mean_all()
+            .map_err(nn)?
+            .to_scalar::<f32>()
+            .map_err(nn)? as f64;
+        if self.cfg.learn_alpha {
+            let alpha_loss = (self.log_alpha.as_tensor() * -(log_prob_mean + self.target_entropy))
+                .map_err(nn)?;
+            self.alpha_opt.backward_step(&alpha_loss).map_err(nn)?;
+        }
+        self.critics.update_target(self.cfg.tau).map_err(nn)?;
+
+        let s = &mut self.state.stats;
+        s.n += 1;
+        s.q_loss += q_loss.to_scalar::<f32>().map_err(nn)? as f64;
+        s.pi_loss += pi_loss.to_scalar::<f32>().map_err(nn)? as f64;
+        s.alpha += alpha;
+        s.entropy += -log_prob_mean;
+        s.q_mean += q_pi
+            .mean_all()
+            .map_err(nn)?
+            .to_scalar::<f32>()
+            .map_err(nn)? as f64;
+        self.state.updates += 1;
+        Ok(())
+    }
+
+    fn params(&self) -> Params {
+        let mut p = self.actor.params().prefixed("actor");
+        p.extend_prefixed("critics", &self.critics.params());
+        p.push("log_alpha", self.log_alpha.clone());
+        p
+    }
+}
+
+impl Agent for SacAgent {
+    fn metric_columns(&self) -> Vec<&'static str> {
+        vec!["q_loss", "pi_loss", "alpha", "entropy", "q_mean", "updates"]
+    }
+
+    fn act(&mut self, obs: &[f64], step: usize, action: &mut [f32]) -> Result<()> {
+        if step < self.cfg.start_steps {
+            for (j, a) in action.iter_mut().enumerate() {
+                *a = self.state.act_rng.random_range(self.low[j]..=self.high[j]);
+            }
+            return Ok(());
+        }
+        self.actor_forward(obs)?;
+        let a_dim = self.act_dim;
+        for (j, a) in action.iter_mut().enumerate() {
+            let mean = self.actor_out[j];
+            let log_std = self.actor_out[a_dim + j]
+                .clamp(self.cfg.log_std_min as f32, self.cfg.log_std_max as f32);
+            let eps: f32 = StandardNormal.sample(&mut self.state.act_rng);
+            *a = self.scale((mean + log_std.exp() * eps).tanh(), j);
+        }
+        Ok(())
+    }
+
+    fn act_eval(&mut self, obs: &[f64], action: &mut [f32]) -> Result<()> {
+        self.actor_forward(obs)?;
+        for (j, a) in action.iter_mut().enumerate() {
+            *a = self.scale(self.actor_out[j].tanh(), j);
+        }
+        Ok(())
+    }
+
+    fn observe(&mut self, t: &Transition<'_>) -> Result<()> {
+        self.buffer.push(t);
+        self.state.steps_seen += 1;
+        if self.state.steps_seen < self.cfg.start_steps || self.buffer.len() < self.cfg.batch_size {
+            return Ok(());
+        }
+        self.state.update_credit += self.cfg.updates_per_step;
+        while self.state.update_credit >= 1.0 {
+            self.state.update_credit -= 1.0;
+            self.update()?;
+        }
+        Ok(())
+    }
+
+    fn take_metrics(&mut self) -> Row {
+        let s = std::mem::take(&mut self.state.stats);
+        let mut row = Row::new();
+        row.set("updates", self.state.updates as f64);
+        if s.n > 0 {
+            let n = s.n as f64;
+            row.set("q_loss", s.q_loss / n)
+                .set("pi_loss", s.pi_loss / n)
+                .set("alpha", s.alpha / n)
+                .set("entropy", s.entropy / n)
+                .set("q_mean", s.q_mean / n);
+        }
+        row
+    }
+
+    fn save(&self, dir: &Path, with_buffer: bool) -> Result<()> {
+        self.params()
+            .save(dir.join("sac.safetensors"))
+            .map_err(nn)?;
+        self.actor_opt
+            .save(dir.join("sac_actor_adam.safetensors"))
+            .map_err(nn)?;
+        self.critic_opt
+            .save(dir.join("sac_critic_adam.safetensors"))
+            .map_err(nn)?;
+        self.alpha_opt
+            .save(dir.join("sac_alpha_adam.safetensors"))
+            .map_err(nn)?;
+        write_json(&dir.join("sac_state.json"), &self.state)?;
+        if with_buffer {
+            self.buffer.save(&dir.join("replay.npz"))?;
+        }
+        Ok(())
+    }
+
+    fn load(&mut self, dir: &Path, with_buffer: bool) -> Result<()> {
+        self.params()
+            .load(dir.join("sac.safetensors"))
+            .map_err(nn)?;
+        self.actor_opt
+            .load(dir.join("sac_actor_adam.safetensors"))
+            .map_err(nn)?;
+        self.critic_opt
+            .load(dir.join("sac_critic_adam.safetensors"))
+            .map_err(nn)?;
+        self.alpha_opt
+            .load(dir.join("sac_alpha_adam.safetensors"))
+            .map_err(nn)?;
+        self.state = read_json(&dir.join("sac_state.json"))?;
+        if with_buffer {
+            self.buffer.load(&dir.join("replay.npz"))?;
+        }
+        Ok(())
+    }
+}
