@@ -8,6 +8,7 @@ pub mod buffer;
 pub mod config;
 pub mod error;
 pub mod io;
+pub mod model;
 pub mod report;
 pub mod rollout;
 pub mod seeding;

@@ -37,6 +37,9 @@ enum Command {
     /// Show the resolved configuration, or the presets.
     #[command(subcommand)]
     Config(ConfigCommand),
+    /// Fit the dynamics ensemble on a transitions file, or evaluate a fitted one.
+    #[command(subcommand)]
+    Model(ModelCommand),
 }
 
 #[derive(Args)]
@@ -123,6 +126,60 @@ enum ConfigCommand {
     Show(ConfigArgs),
     /// List the presets.
     Presets,
+}
+
+#[derive(Subcommand)]
+enum ModelCommand {
+    /// Train a dynamics ensemble (config section `model`) and write a model directory.
+    Fit(ModelFitArgs),
+    /// Print the 1-step MSE per member and the k-step open-loop error (k = 1, 3, 10).
+    Eval(ModelEvalArgs),
+}
+
+#[derive(Args)]
+struct ModelFitArgs {
+    /// Transitions .npz: obs [N, obs_dim], actions [N, act_dim], rewards [N], next_obs [N, obs_dim], terminated [N].
+    #[arg(long, value_name = "FILE.npz")]
+    data: PathBuf,
+    /// The model directory to write (weights, normaliser, elites, config).
+    #[arg(long, value_name = "DIR")]
+    out: PathBuf,
+    /// Master seed (run.seed).
+    #[arg(long)]
+    seed: Option<u64>,
+    #[command(flatten)]
+    config: ConfigArgs,
+}
+
+#[derive(Args)]
+struct ModelEvalArgs {
+    /// A model directory written by `loop-rl model fit`.
+    #[arg(long, value_name = "DIR")]
+    model: PathBuf,
+    /// Transitions .npz (same arrays as for `model fit`).
+    #[arg(long, value_name = "FILE.npz")]
+    data: PathBuf,
+}
+
+fn cmd_model(command: ModelCommand) -> anyhow::Result<()> {
+    match command {
+        ModelCommand::Fit(args) => {
+            let mut flags: Vec<(&str, toml::Value)> = Vec::new();
+            if let Some(seed) = args.seed {
+                flags.push(("run.seed", (seed as i64).into()));
+            }
+            let config = resolve(&args.config, &flags)?;
+            // SAFETY: no other thread exists yet in this command.
+            unsafe { loop_nn::init_threading(Some(config.run.threads)) };
+            loop_rl::model::cli::fit_command(&args.data, &args.out, &config)?;
+        }
+        ModelCommand::Eval(args) => {
+            // SAFETY: no other thread exists yet in this command.
+            unsafe { loop_nn::init_threading(None) };
+            loop_rl::model::cli::eval_command(&args.model, &args.data)?;
+        }
+    }
+    Ok(())
 }
 
 fn resolve(args: &ConfigArgs, flags: &[(&str, toml::Value)]) -> anyhow::Result<Config> {
@@ -368,6 +425,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             }
             Ok(())
         }
+        Command::Model(command) => cmd_model(command),
     }
 }
 

@@ -1,0 +1,23 @@
+//! The probabilistic dynamics ensemble of LOOP (spec §2.3) and its trainer.
+//!
+//! - [`DynamicsModel`]: `E` SiLU MLPs (one batched GEMM per layer over `[members, rows,
+//!   features]`) from standardised `[s, a]` to the mean and the bounded log-variance of
+//!   `[Δs, r]`, with the elite members and the prediction API for planners
+//!   ([`DynamicsModel::step`], [`DynamicsModel::step_mean`]).
+//! - [`DynamicsModel::fit`] (in `trainer.rs`): the whole buffer, a fresh random hold-out, a shuffle
+//!   per member, early stopping on the hold-out MSE, warm start, restore-best, elites.
+//! - [`cli`]: `loop-rl model fit` and `loop-rl model eval`.
+
+pub mod cli;
+pub mod ensemble;
+pub mod trainer;
+
+pub use ensemble::{DynamicsModel, Members, Normaliser, PredictWorkspace};
+pub use trainer::{FitReport, Transitions};
+
+use crate::error::Error;
+
+/// A loop-nn error as this crate's error, naming the model.
+pub(crate) fn nn(e: loop_nn::Error) -> Error {
+    Error::Input(format!("dynamics model: {e}"))
+}

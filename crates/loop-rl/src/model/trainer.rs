@@ -1,0 +1,417 @@
+//! Training the ensemble (spec §2.3): the whole buffer, a fresh random hold-out per call, each
+//! member its own shuffle, early stopping on the hold-out MSE, warm start, restore-best, elites.
+
+use std::time::Instant;
+
+use loop_nn::{Adam, AdamConfig, Device, InferenceWorkspace, ParamGroup, Tensor, gaussian_nll};
+use rand::Rng;
+use rand::seq::SliceRandom;
+
+use super::ensemble::{DynamicsModel, Normaliser, validate};
+use super::nn;
+use crate::buffer::ReplayBuffer;
+use crate::error::{Error, Result};
+use crate::report::metrics::Row;
+
+/// Transitions as row-major slices (`obs`, `next_obs` `[n, obs_dim]`, `actions` `[n, act_dim]`,
+/// `rewards` `[n]`).
+#[derive(Debug, Clone, Copy)]
+pub struct Transitions<'a> {
+    pub obs: &'a [f32],
+    pub actions: &'a [f32],
+    pub rewards: &'a [f32],
+    pub next_obs: &'a [f32],
+}
+
+impl<'a> Transitions<'a> {
+    /// Every transition the buffer holds.
+    pub fn from_buffer(buffer: &'a ReplayBuffer) -> Self {
+        Self {
+            obs: buffer.obs(),
+            actions: buffer.actions(),
+            rewards: buffer.rewards(),
+            next_obs: buffer.next_obs(),
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        self.rewards.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.rewards.is_empty()
+    }
+
+    /// Checks the slice lengths against the dimensions; the error names the array.
+    pub fn check(&self, obs_dim: usize, act_dim: usize) -> Result<usize> {
+        let n = self.rewards.len();
+        for (name, len, dim) in [
+            ("obs", self.obs.len(), obs_dim),
+            ("actions", self.actions.len(), act_dim),
+            ("next_obs", self.next_obs.len(), obs_dim),
+        ] {
+            if len != n * dim {
+                return Err(Error::Input(format!(
+                    "transitions: `{name}` has {len} values, expected [{n}, {dim}] = {} ({n} rewards)",
+                    n * dim
+                )));
+            }
+        }
+        Ok(n)
+    }
+
+    /// The training targets `[Δs, r]` (`[Δs]` without the reward), `[n, D]`.
+    pub(crate) fn targets(&self, obs_dim: usize, with_reward: bool) -> Vec<f32> {
+        let d = obs_dim + usize::from(with_reward);
+        let mut y = Vec::with_capacity(self.len() * d);
+        for ((s, s2), r) in self
+            .obs
+            .chunks_exact(obs_dim)
+            .zip(self.next_obs.chunks_exact(obs_dim))
+            .zip(self.rewards)
+        {
+            y.extend(s2.iter().zip(s).map(|(b, a)| b - a));
+            if with_reward {
+                y.push(*r);
+            }
+        }
+        y
+    }
+
+    /// The raw inputs `[s, a]`, `[n, obs_dim + act_dim]`.
+    pub(crate) fn inputs(&self, obs_dim: usize, act_dim: usize) -> Vec<f32> {
+        let mut x = Vec::with_capacity(self.len() * (obs_dim + act_dim));
+        for (s, a) in self
+            .obs
+            .chunks_exact(obs_dim)
+            .zip(self.actions.chunks_exact(act_dim))
+        {
+            x.extend_from_slice(s);
+            x.extend_from_slice(a);
+        }
+        x
+    }
+}
+
+/// What one training call did (logged per call).
+#[derive(Debug, Clone, PartialEq)]
+pub struct FitReport {
+    /// Epochs run (each member one pass over the training split).
+    pub epochs: usize,
+    /// Gaussian NLL of the last epoch, mean over its minibatches and over members (the L2 term
+    /// excluded; the bounds penalty included when the bounds are learnable).
+    pub train_nll: f64,
+    /// Hold-out MSE of each member's mean prediction of `[Δs, r]`, mean over rows and target
+    /// dimensions, for the weights the model keeps (the best ones with `restore_best`).
+    pub holdout_mse: Vec<f64>,
+    /// Hold-out MSE per member before this call's first epoch.
+    pub initial_holdout_mse: Vec<f64>,
+    /// The epoch (0: before training) whose weights each member keeps.
+    pub best_epoch: Vec<usize>,
+    /// Elites, best first.
+    pub elites: Vec<usize>,
+    pub train_rows: usize,
+    pub holdout_rows: usize,
+    /// Wall-clock seconds of the call.
+    pub seconds: f64,
+}
+
+impl FitReport {
+    /// Mean hold-out MSE of the elites.
+    pub fn elite_holdout_mse(&self) -> f64 {
+        self.elites
+            .iter()
+            .map(|&e| self.holdout_mse[e])
+            .sum::<f64>()
+            / self.elites.len() as f64
+    }
+
+    /// As a metrics row: `model/epochs`, `model/train_nll`, `model/holdout_mse` (elite mean),
+    /// `model/holdout_mse_{e}` per member, `model/elite_{k}` (member index of the k-th elite),
+    /// `model/seconds`.
+    pub fn row(&self) -> Row {
+        let mut row = Row::new();
+        row.set("model/epochs", self.epochs as f64)
+            .set("model/train_nll", self.train_nll)
+            .set("model/holdout_mse", self.elite_holdout_mse())
+            .set("model/seconds", self.seconds);
+        for (e, m) in self.holdout_mse.iter().enumerate() {
+            row.set(&format!("model/holdout_mse_{e}"), *m);
+        }
+        for (k, e) in self.elites.iter().enumerate() {
+            row.set(&format!("model/elite_{k}"), *e as f64);
+        }
+        row
+    }
+}
+
+/// Adam over the model's parameters: one group per layer's weights with that layer's L2 decay
+/// (coupled, i.e. the gradient of `decay/2 · ‖W‖²`), the biases and the learnable bounds without.
+pub(crate) fn make_optimizer(model: &DynamicsModel) -> Result<Adam> {
+    let cfg = &model.cfg;
+    let mut groups: Vec<ParamGroup> = model
+        .net
+        .weights()
+        .iter()
+        .zip(&cfg.weight_decay)
+        .map(|(w, wd)| ParamGroup::new(vec![w.clone()], *wd))
+        .collect();
+    let mut free = model.net.biases().to_vec();
+    free.extend(model.bounds.trainable());
+    groups.push(ParamGroup::new(free, 0.0));
+    Adam::new(groups, AdamConfig::with_lr(cfg.lr)).map_err(nn)
+}
+
+impl DynamicsModel {
+    /// One training call (spec §2.3) on every transition in `data`; `rng` draws the hold-out and
+    /// the shuffles (e.g. `seeds.rng("model")`, kept across calls). Continues from the current
+    /// weights and optimiser state; refits the normaliser on this call's training split.
+    pub fn fit<R: Rng + ?Sized>(&mut self, data: &Transitions, rng: &mut R) -> Result<FitReport> {
+        let start = Instant::now();
+        let cfg = self.cfg.clone();
+        validate(&cfg, self.obs_dim, self.act_dim)?;
+        let (od, ad) = (self.obs_dim, self.act_dim);
+        let n = data.check(od, ad)?;
+        let n_hold = ((n as f64 * cfg.holdout_ratio) as usize).min(cfg.max_holdout);
+        if n_hold == 0 || n_hold >= n {
+            return Err(Error::Input(format!(
+                "model training: {n} transitions give {n_hold} hold-out rows (model.holdout_ratio = {}); need at least {} transitions",
+                cfg.holdout_ratio,
+                (1.0 / cfg.holdout_ratio).ceil() as usize + 1
+            )));
+        }
+        let k = od + ad;
+        let d = self.target_dim();
+        let e = self.members();
+
+        // A fresh random hold-out.
+        let mut perm: Vec<usize> = (0..n).collect();
+        perm.shuffle(rng);
+        let (hold, train) = perm.split_at(n_hold);
+        let raw = data.inputs(od, ad);
+        let y = data.targets(od, cfg.learn_reward);
+        self.set_normaliser(Normaliser::fit(&raw, k, train));
+        let mut x = vec![0f32; n * k];
+        self.normalise_into(data.obs, data.actions, &mut x);
+        let xh: Vec<f32> = hold
+            .iter()
+            .flat_map(|&i| x[i * k..(i + 1) * k].iter().copied())
+            .collect();
+        let yh: Vec<f32> = hold
+            .iter()
+            .flat_map(|&i| y[i * d..(i + 1) * d].iter().copied())
+            .collect();
+
+        if self.opt.is_none() {
+            self.opt = Some(make_optimizer(self)?);
+        }
+        let mut hws = InferenceWorkspace::new();
+        let mut hout = vec![0f32; e * n_hold * 2 * d];
+        let mut eval = |net: &loop_nn::EnsembleMlp| -> Result<Vec<f64>> {
+            holdout_mse(net, &xh, &yh, n_hold, d, &mut hout, &mut hws)
+        };
+
+        let initial = eval(&self.net)?;
+        let mut best = initial.clone();
+        let mut best_epoch = vec![0usize; e];
+        let mut snapshot = if cfg.restore_best {
+            Some(self.weights_snapshot()?)
+        } else {
+            None
+        };
+        let mut last = initial.clone();
+        let mut since = 0usize;
+        let mut epochs = 0usize;
+        let mut train_nll = f64::NAN;
+        let mut order: Vec<Vec<usize>> = vec![train.to_vec(); e];
+        let bs = cfg.batch_size.min(train.len());
+        let mut xb = vec![0f32; e * bs * k];
+        let mut yb = vec![0f32; e * bs * d];
+        for epoch in 1..=cfg.max_epochs {
+            for o in order.iter_mut() {
+                o.shuffle(rng);
+            }
+            let mut loss_sum = 0f64;
+            let mut batches = 0usize;
+            for start_row in (0..train.len()).step_by(bs) {
+                let rows = bs.min(train.len() - start_row);
+                for (m, o) in order.iter().enumerate() {
+                    for (r, &i) in o[start_row..start_row + rows].iter().enumerate() {
+                        let xo = (m * rows + r) * k;
+                        xb[xo..xo + k].copy_from_slice(&x[i * k..(i + 1) * k]);
+                        let yo = (m * rows + r) * d;
+                        yb[yo..yo + d].copy_from_slice(&y[i * d..(i + 1) * d]);
+                    }
+                }
+                let loss = self.train_step(&xb[..e * rows * k], &yb[..e * rows * d], rows)?;
+                loss_sum += loss;
+                batches += 1;
+            }
+            train_nll = loss_sum / batches as f64 / e as f64;
+            epochs = epoch;
+            last = eval(&self.net)?;
+            let mut improved = Vec::new();
+            for m in 0..e {
+                let gain = if best[m] > 0.0 {
+                    (best[m] - last[m]) / best[m]
+                } else {
+                    0.0
+                };
+                if gain > cfg.improvement {
+                    best[m] = last[m];
+                    best_epoch[m] = epoch;
+                    improved.push(m);
+                }
+            }
+            if !improved.is_empty() {
+                since = 0;
+                if let Some(snap) = snapshot.as_mut() {
+                    self.update_snapshot(snap, &improved)?;
+                }
+            } else {
+                since += 1;
+                if since >= cfg.patience {
+                    break;
+                }
+            }
+        }
+        let kept = match snapshot {
+            Some(snap) => {
+                self.restore_snapshot(snap)?;
+                // The restored weights are exactly those that scored `best`.
+                best.clone()
+            }
+            None => {
+                best_epoch = vec![epochs; e];
+                last
+            }
+        };
+        let mut ranked: Vec<usize> = (0..e).collect();
+        ranked.sort_by(|&a, &b| kept[a].total_cmp(&kept[b]).then(a.cmp(&b)));
+        ranked.truncate(cfg.elites);
+        self.elites = ranked.clone();
+        self.holdout_mse = kept.clone();
+        self.calls += 1;
+        self.refresh()?;
+        let report = FitReport {
+            epochs,
+            train_nll,
+            holdout_mse: kept,
+            initial_holdout_mse: initial,
+            best_epoch,
+            elites: ranked,
+            train_rows: train.len(),
+            holdout_rows: n_hold,
+            seconds: start.elapsed().as_secs_f64(),
+        };
+        tracing::info!(
+            call = self.calls,
+            epochs = report.epochs,
+            train_nll = report.train_nll,
+            holdout_mse = ?report.holdout_mse,
+            elites = ?report.elites,
+            seconds = report.seconds,
+            "model trained"
+        );
+        Ok(report)
+    }
+
+    /// One Adam step on a minibatch `[E, rows, in]` (standardised) / `[E, rows, D]`; returns the
+    /// loss (NLL summed over members).
+    fn train_step(&mut self, xb: &[f32], yb: &[f32], rows: usize) -> Result<f64> {
+        let e = self.members();
+        let (k, d) = (self.net.in_dim(), self.target_dim());
+        let net = &self.net;
+        let bounds = &self.bounds;
+        let opt = self.opt.as_mut().expect("optimizer is created by fit");
+        let mut f = || -> loop_nn::Result<f64> {
+            let x = Tensor::from_slice(xb, (e, rows, k), &Device::Cpu)?;
+            let y = Tensor::from_slice(yb, (e, rows, d), &Device::Cpu)?;
+            let out = net.forward(&x)?;
+            let loss = gaussian_nll(&out, &y, bounds)?;
+            let value = loss.to_scalar::<f32>()? as f64;
+            opt.backward_step(&loss)?;
+            Ok(value)
+        };
+        let v = f().map_err(nn)?;
+        if !v.is_finite() {
+            return Err(Error::Input(format!(
+                "model training diverged (loss {v}); check the data for non-finite or huge values, or lower model.lr"
+            )));
+        }
+        Ok(v)
+    }
+
+    /// Every layer's weights and biases as flat vectors `[w0, b0, w1, b1, ...]`.
+    fn weights_snapshot(&self) -> Result<Vec<Vec<f32>>> {
+        let mut out = Vec::new();
+        for (w, b) in self.net.weights().iter().zip(self.net.biases()) {
+            for v in [w, b] {
+                out.push(
+                    v.as_detached_tensor()
+                        .flatten_all()
+                        .and_then(|t| t.to_vec1::<f32>())
+                        .map_err(|e| nn(e.into()))?,
+                );
+            }
+        }
+        Ok(out)
+    }
+
+    /// Copies the current weights of `members` into `snap`.
+    fn update_snapshot(&self, snap: &mut [Vec<f32>], members: &[usize]) -> Result<()> {
+        let now = self.weights_snapshot()?;
+        let e = self.members();
+        for (s, c) in snap.iter_mut().zip(&now) {
+            let per = c.len() / e;
+            for &m in members {
+                s[m * per..(m + 1) * per].copy_from_slice(&c[m * per..(m + 1) * per]);
+            }
+        }
+        Ok(())
+    }
+
+    fn restore_snapshot(&self, snap: Vec<Vec<f32>>) -> Result<()> {
+        let vars = self
+            .net
+            .weights()
+            .iter()
+            .zip(self.net.biases())
+            .flat_map(|(w, b)| [w, b]);
+        for (v, s) in vars.zip(snap) {
+            let t = Tensor::from_vec(s, v.dims(), &Device::Cpu).map_err(|e| nn(e.into()))?;
+            v.set(&t).map_err(|e| nn(e.into()))?;
+        }
+        Ok(())
+    }
+}
+
+/// Per-member MSE of the mean head against `y` on shared standardised rows `x` `[rows, in]`.
+fn holdout_mse(
+    net: &loop_nn::EnsembleMlp,
+    x: &[f32],
+    y: &[f32],
+    rows: usize,
+    d: usize,
+    out: &mut [f32],
+    ws: &mut InferenceWorkspace,
+) -> Result<Vec<f64>> {
+    net.infer(x, rows, true, out, ws).map_err(nn)?;
+    let e = net.members();
+    let per = rows * 2 * d;
+    Ok((0..e)
+        .map(|m| {
+            let mut s = 0f64;
+            for (o, t) in out[m * per..(m + 1) * per]
+                .chunks_exact(2 * d)
+                .zip(y.chunks_exact(d))
+            {
+                for j in 0..d {
+                    let diff = (o[j] - t[j]) as f64;
+                    s += diff * diff;
+                }
+            }
+            s / (rows * d) as f64
+        })
+        .collect())
+}
