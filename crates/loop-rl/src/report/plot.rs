@@ -118,10 +118,13 @@ where
         .x_label_area_size(44)
         .y_label_area_size(70)
         .build_cartesian_2d(x0.min(0.0)..x1, (y0 - pad)..(y1 + pad))?;
+    let y_decimals = if y1 - y0 >= 10.0 { 0 } else { 3 };
     chart
         .configure_mesh()
         .x_desc(x_label)
         .y_desc(y_label)
+        .x_label_formatter(&|x| format!("{x:.0}"))
+        .y_label_formatter(&|y| format!("{y:.y_decimals$}"))
         .label_style(("sans-serif", 14))
         .draw()?;
     for (k, c) in curves.iter().enumerate() {
