@@ -4,11 +4,13 @@
 //! evaluation and reports. Environments live in `loop-envs`, networks in `loop-nn`.
 
 pub mod agents;
+pub mod bench_plan;
 pub mod buffer;
 pub mod config;
 pub mod error;
 pub mod io;
 pub mod model;
+pub mod plan;
 pub mod report;
 pub mod rollout;
 pub mod seeding;

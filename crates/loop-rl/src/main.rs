@@ -40,6 +40,45 @@ enum Command {
     /// Fit the dynamics ensemble on a transitions file, or evaluate a fitted one.
     #[command(subcommand)]
     Model(ModelCommand),
+    /// Benchmarks.
+    #[command(subcommand)]
+    Bench(BenchCommand),
+}
+
+#[derive(Subcommand)]
+enum BenchCommand {
+    /// ARC with the paper's Table 3 settings on random networks: hz, ms_per_call, gflops.
+    Plan(BenchPlanArgs),
+}
+
+#[derive(Args)]
+struct BenchPlanArgs {
+    /// Observation and action dimensions, e.g. 17,6 (HalfCheetah).
+    #[arg(long, value_name = "OBS,ACT", default_value = "17,6")]
+    env_dims: String,
+    /// Print one JSON object.
+    #[arg(long)]
+    json: bool,
+}
+
+fn cmd_bench_plan(args: BenchPlanArgs) -> anyhow::Result<()> {
+    let dims: Vec<usize> = args
+        .env_dims
+        .split(',')
+        .map(|v| v.trim().parse::<usize>())
+        .collect::<Result<_, _>>()
+        .with_context(|| format!("--env-dims {}: expected OBS,ACT, e.g. 17,6", args.env_dims))?;
+    let [obs, act] = dims[..] else {
+        bail!("--env-dims {}: expected OBS,ACT, e.g. 17,6", args.env_dims);
+    };
+    if obs == 0 || act == 0 {
+        bail!(
+            "--env-dims {}: dimensions must be at least 1",
+            args.env_dims
+        );
+    }
+    loop_rl::bench_plan::bench_plan(obs, act, args.json)?;
+    Ok(())
 }
 
 #[derive(Args)]
@@ -426,6 +465,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             Ok(())
         }
         Command::Model(command) => cmd_model(command),
+        Command::Bench(BenchCommand::Plan(args)) => cmd_bench_plan(args),
     }
 }
 

@@ -1,0 +1,135 @@
+//! ARC (Algorithm 3): actor candidates, truncated Gaussian candidates with PETS-style
+//! bound-constrained variance, exp((R − max R)/η) weights and variance momentum.
+
+use super::{Actor, Dynamics, Planner};
+use crate::error::{Error, Result};
+use rand::{Rng, RngCore};
+use rand_distr::{Distribution, StandardNormal};
+
+/// Step 3: fills the Gaussian candidates `cand[n_actor..]` with μ + σ̃·z, z ~ N(0, 1) truncated
+/// at ±2, σ̃² = min(σ², ((μ − lo)/2)², ((hi − μ)/2)²) (PETS), then clipped to the bounds.
+/// (CEM samples the same way, with no actor candidates.)
+pub(super) fn sample(p: &mut Planner, rng: &mut impl Rng) {
+    let a = p.act_dim;
+    let ha = p.cfg.horizon * a;
+    let Planner {
+        cand,
+        mean,
+        var,
+        low,
+        high,
+        n_actor,
+        ..
+    } = p;
+    for row in cand[*n_actor * ha..].chunks_exact_mut(ha) {
+        for (i, x) in row.iter_mut().enumerate() {
+            let j = i % a;
+            let (m, lo, hi) = (mean[i], low[j], high[j]);
+            let bound = ((m - lo) * 0.5).min((hi - m) * 0.5).max(0.0);
+            let std = var[i].min(bound * bound).max(0.0).sqrt();
+            *x = (m + std * truncated_normal(rng)).clamp(lo, hi);
+        }
+    }
+}
+
+/// N(0, 1) conditioned on |z| ≤ 2 (rejection; accepts 95 %).
+pub(super) fn truncated_normal(rng: &mut impl Rng) -> f32 {
+    loop {
+        let z: f32 = StandardNormal.sample(rng);
+        if z.abs() <= 2.0 {
+            return z;
+        }
+    }
+}
+
+/// Step 6: w ∝ exp((R − max R)/η) over all candidates; μ ← mm·μ + (1 − mm)·μ_new,
+/// σ² ← α·σ² + (1 − α)·σ²_new.
+pub(super) fn update(p: &mut Planner) {
+    p.softmax_weights();
+    p.weighted_update(p.cfg.mean_momentum as f32, p.cfg.momentum as f32);
+}
+
+/// Step 2: ⌊β·N⌋ action sequences from the deterministic actor rolled through the model, each
+/// row through a random member per step, with sampled noise.
+#[derive(Debug, Default)]
+pub(super) struct ActorRollout {
+    /// `[K, n, O]`: the actor rows replicated into every member slice.
+    obs: Vec<f32>,
+    next: Vec<f32>,
+    /// `[K, n, A]`.
+    act: Vec<f32>,
+    reward: Vec<f32>,
+    /// `[n, O]`, `[n, A]`: the current state and action of each actor row.
+    state: Vec<f32>,
+    action: Vec<f32>,
+}
+
+impl ActorRollout {
+    pub(super) fn reserve(&mut self, k: usize, n: usize, o: usize, a: usize) {
+        let grow = |v: &mut Vec<f32>, len: usize| {
+            if v.len() < len {
+                v.resize(len, 0.0);
+            }
+        };
+        grow(&mut self.obs, k * n * o);
+        grow(&mut self.next, k * n * o);
+        grow(&mut self.act, k * n * a);
+        grow(&mut self.reward, k * n);
+        grow(&mut self.state, n * o);
+        grow(&mut self.action, n * a);
+    }
+
+    /// Writes `n` sequences `[n, H, A]` into `out`.
+    #[allow(clippy::too_many_arguments)]
+    pub(super) fn propose<D: Dynamics + ?Sized, A: Actor + ?Sized>(
+        &mut self,
+        s0: &[f32],
+        n: usize,
+        h: usize,
+        noise_std: f32,
+        (low, high): (&[f32], &[f32]),
+        dynamics: &mut D,
+        actor: &mut A,
+        rng: &mut dyn RngCore,
+        out: &mut [f32],
+    ) -> Result<()> {
+        let (o, a, k) = (s0.len(), low.len(), dynamics.members());
+        if out.len() != n * h * a {
+            return Err(Error::Input("actor candidates: wrong buffer length".into()));
+        }
+        self.reserve(k, n, o, a);
+        let state = &mut self.state[..n * o];
+        let action = &mut self.action[..n * a];
+        for row in state.chunks_exact_mut(o) {
+            row.copy_from_slice(s0);
+        }
+        for t in 0..h {
+            actor.act(state, n, action)?;
+            if noise_std > 0.0 {
+                for (i, x) in action.iter_mut().enumerate() {
+                    let z: f32 = StandardNormal.sample(&mut *rng);
+                    *x = (*x + noise_std * z).clamp(low[i % a], high[i % a]);
+                }
+            }
+            for (r, act) in action.chunks_exact(a).enumerate() {
+                out[(r * h + t) * a..(r * h + t + 1) * a].copy_from_slice(act);
+            }
+            if t + 1 == h {
+                break;
+            }
+            let (obs, act) = (&mut self.obs[..k * n * o], &mut self.act[..k * n * a]);
+            for m in 0..k {
+                obs[m * n * o..(m + 1) * n * o].copy_from_slice(state);
+                act[m * n * a..(m + 1) * n * a].copy_from_slice(action);
+            }
+            let next = &mut self.next[..k * n * o];
+            dynamics.step(obs, act, n, rng, next, &mut self.reward[..k * n])?;
+            for r in 0..n {
+                let m = rng.random_range(0..k);
+                let src = &next[(m * n + r) * o..(m * n + r + 1) * o];
+                state[r * o..(r + 1) * o].copy_from_slice(src);
+            }
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,28 @@
+//! CEM (PETS; the ablation of appendix D.5.1): truncated Gaussian candidates as in ARC, no actor
+//! candidates, the top-k candidates as elites, momentum on mean and variance.
+
+use super::Planner;
+
+/// μ ← α·μ + (1 − α)·mean(elites), σ² ← α·σ² + (1 − α)·var(elites), α = `momentum`; the elites
+/// are the `cem_elites` best candidates (non-finite scores rank last).
+pub(super) fn update(p: &mut Planner) {
+    let k = p.cfg.cem_elites;
+    let key = |s: f64| if s.is_nan() { f64::NEG_INFINITY } else { s };
+    let score = &p.score;
+    for (i, o) in p.order.iter_mut().enumerate() {
+        *o = i;
+    }
+    if k < p.n_cand {
+        p.order
+            .select_nth_unstable_by(k - 1, |&x, &y| key(score[y]).total_cmp(&key(score[x])));
+    }
+    p.weight.fill(0.0);
+    let mut best = f64::NEG_INFINITY;
+    for &i in &p.order[..k] {
+        p.weight[i] = 1.0 / k as f64;
+        best = best.max(key(score[i]));
+    }
+    p.update_stats(best);
+    let alpha = p.cfg.momentum as f32;
+    p.weighted_update(alpha, alpha);
+}

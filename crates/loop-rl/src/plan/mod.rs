@@ -1,0 +1,492 @@
+//! Planners over one batched trajectory scorer (spec §2.4, Algorithm 3, Table 3).
+//!
+//! - [`Planner`]: ARC (default), CEM and MPPI, chosen by [`PlannerConfig::kind`]. An agent calls
+//!   [`Planner::reset`] at episode start and [`Planner::act`] each step.
+//! - The planner sees the world only through three small traits: [`Dynamics`] (one sampled,
+//!   batched model step), [`Value`] (the terminal Q) and [`Actor`] (the deterministic actor), so
+//!   tests can give it toy models with known optima. [`adapters`] implements [`Value`] and
+//!   [`Actor`] for loop-nn's [`loop_nn::TwinQ`] and [`loop_nn::TanhGaussian`].
+//! - [`scorer::Scorer`]: rolls every candidate through every member × particle, masks rewards after
+//!   predicted terminal states, discounts, adds the terminal value, averages (optionally with the
+//!   pessimism penalty). Everything is batched over `[members, rows, features]`; a planning step
+//!   allocates nothing once the buffers have their size.
+
+pub mod adapters;
+mod arc;
+mod cem;
+mod mppi;
+pub mod scorer;
+
+pub use adapters::{ActorWorkspace, CriticValue, CriticWorkspace, DeterministicActor};
+pub use scorer::Scorer;
+
+use crate::config::{PlannerConfig, PlannerKind, ShiftFill, TerminalQ, TrainAction};
+use crate::error::{Error, Result};
+use loop_envs::TaskFns;
+use rand::{Rng, RngCore};
+
+/// A learned (or toy) dynamics model, as the planner needs it.
+pub trait Dynamics {
+    fn obs_dim(&self) -> usize;
+    fn act_dim(&self) -> usize;
+    /// K: the members the planner spreads its rows over (the elites).
+    fn members(&self) -> usize;
+    /// One sampled step for `rows` rows per member: `obs` `[K, rows, obs_dim]` and `actions`
+    /// `[K, rows, act_dim]` → `next_obs` `[K, rows, obs_dim]` (s + Δs) and `reward` `[K, rows]`
+    /// (r̂(s, a)). Slice `k` is propagated by member `k`; aleatoric noise is drawn from `rng`.
+    #[allow(clippy::too_many_arguments)]
+    fn step(
+        &mut self,
+        obs: &[f32],
+        actions: &[f32],
+        rows: usize,
+        rng: &mut dyn RngCore,
+        next_obs: &mut [f32],
+        reward: &mut [f32],
+    ) -> Result<()>;
+}
+
+/// The terminal value Q(s_H, a_H).
+pub trait Value {
+    /// `obs` `[rows, obs_dim]`, `actions` `[rows, act_dim]` → `out` `[rows]`, the twin critics
+    /// combined as `which` says.
+    fn q(
+        &mut self,
+        obs: &[f32],
+        actions: &[f32],
+        rows: usize,
+        which: TerminalQ,
+        out: &mut [f32],
+    ) -> Result<()>;
+}
+
+/// The deterministic actor π(s) (tanh of the mean, scaled to the action bounds).
+pub trait Actor {
+    /// `obs` `[rows, obs_dim]` → `out` `[rows, act_dim]`.
+    fn act(&mut self, obs: &[f32], rows: usize, out: &mut [f32]) -> Result<()>;
+}
+
+/// An [`Actor`] for planners that use none (CEM, MPPI): calling it is an error.
+#[derive(Debug, Default, Clone, Copy)]
+pub struct NoActor;
+
+impl Actor for NoActor {
+    fn act(&mut self, _: &[f32], _: usize, _: &mut [f32]) -> Result<()> {
+        Err(Error::Input(
+            "this planner needs an actor (ARC with planner.actor_fraction > 0)".into(),
+        ))
+    }
+}
+
+/// A [`Value`] of zero everywhere (pure model-predictive control, e.g. PETS).
+#[derive(Debug, Default, Clone, Copy)]
+pub struct ZeroValue;
+
+impl Value for ZeroValue {
+    fn q(&mut self, _: &[f32], _: &[f32], _: usize, _: TerminalQ, out: &mut [f32]) -> Result<()> {
+        out.fill(0.0);
+        Ok(())
+    }
+}
+
+/// What one call of [`Planner::act`] found (for logging; no allocation).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct PlanStats {
+    /// The best candidate score of the last iteration.
+    pub best_return: f64,
+    /// The weighted mean score of the last iteration.
+    pub mean_return: f64,
+    /// Effective sample size 1 / Σ w² of the last iteration's weights.
+    pub ess: f64,
+}
+
+/// ARC, CEM or MPPI with its warm start and preallocated buffers.
+pub struct Planner {
+    cfg: PlannerConfig,
+    /// γ when `cfg.discount`, else 1.
+    gamma: f32,
+    obs_dim: usize,
+    act_dim: usize,
+    low: Vec<f32>,
+    high: Vec<f32>,
+    /// Candidates per iteration, of which the first `n_actor` come from the actor (ARC).
+    n_cand: usize,
+    n_actor: usize,
+    /// The warm start: the previous solution, shifted at the start of each step. `[H, A]`.
+    solution: Vec<f32>,
+    mean: Vec<f32>,
+    var: Vec<f32>,
+    init_var: Vec<f32>,
+    /// Candidates `[C, H, A]`.
+    cand: Vec<f32>,
+    score: Vec<f64>,
+    weight: Vec<f64>,
+    /// Scratch for CEM's top-k.
+    order: Vec<usize>,
+    action: Vec<f32>,
+    scorer: Scorer,
+    actor_ws: arc::ActorRollout,
+    stats: PlanStats,
+}
+
+impl Planner {
+    /// A planner for `obs_dim` observations and actions in `[low, high]`; `gamma` is the
+    /// discount (used when `cfg.discount`).
+    pub fn new(
+        cfg: &PlannerConfig,
+        gamma: f64,
+        obs_dim: usize,
+        low: &[f32],
+        high: &[f32],
+    ) -> Result<Self> {
+        let act_dim = low.len();
+        let bad = |m: String| Err(Error::Input(format!("planner: {m}")));
+        if act_dim == 0 || high.len() != act_dim {
+            return bad(format!(
+                "action bounds: low has {} entries, high {}",
+                low.len(),
+                high.len()
+            ));
+        }
+        let ok = |j: usize| low[j] < high[j] && low[j].is_finite() && high[j].is_finite();
+        if let Some(j) = (0..act_dim).find(|&j| !ok(j)) {
+            return bad(format!(
+                "action bound {j}: need finite low < high, got [{}, {}]",
+                low[j], high[j]
+            ));
+        }
+        if cfg.horizon == 0 || cfg.population == 0 || cfg.particles == 0 || cfg.iterations == 0 {
+            return bad("horizon, population, particles and iterations must be at least 1".into());
+        }
+        if cfg.temperature.is_nan() || cfg.temperature <= 0.0 {
+            return bad(format!("temperature must be > 0, got {}", cfg.temperature));
+        }
+        let n_cand = cfg.population;
+        let n_actor = match cfg.kind {
+            PlannerKind::Arc => ((cfg.actor_fraction * n_cand as f64).floor() as usize).min(n_cand),
+            PlannerKind::Cem | PlannerKind::Mppi => 0,
+        };
+        if cfg.kind == PlannerKind::Cem && !(1..=n_cand).contains(&cfg.cem_elites) {
+            return bad(format!(
+                "cem_elites must be in 1..={n_cand}, got {}",
+                cfg.cem_elites
+            ));
+        }
+        let (h, a) = (cfg.horizon, act_dim);
+        let init_var: Vec<f32> = (0..h * a)
+            .map(|i| {
+                let j = i % a;
+                (high[j] - low[j]).powi(2) / 16.0
+            })
+            .collect();
+        let mut p = Self {
+            cfg: cfg.clone(),
+            gamma: if cfg.discount { gamma as f32 } else { 1.0 },
+            obs_dim,
+            act_dim,
+            low: low.to_vec(),
+            high: high.to_vec(),
+            n_cand,
+            n_actor,
+            solution: vec![0.0; h * a],
+            mean: vec![0.0; h * a],
+            var: init_var.clone(),
+            init_var,
+            cand: vec![0.0; n_cand * h * a],
+            score: vec![0.0; n_cand],
+            weight: vec![0.0; n_cand],
+            order: (0..n_cand).collect(),
+            action: vec![0.0; a],
+            scorer: Scorer::new(obs_dim, act_dim, h, cfg.particles),
+            actor_ws: arc::ActorRollout::default(),
+            stats: PlanStats::default(),
+        };
+        p.reset();
+        Ok(p)
+    }
+
+    pub fn config(&self) -> &PlannerConfig {
+        &self.cfg
+    }
+
+    /// Candidates per iteration (N) and how many of them come from the actor (⌊β·N⌋).
+    pub fn candidates(&self) -> (usize, usize) {
+        (self.n_cand, self.n_actor)
+    }
+
+    /// Starts an episode: the solution is reset to zero (the midpoint of the bounds).
+    pub fn reset(&mut self) {
+        let a = self.act_dim;
+        for (i, v) in self.solution.iter_mut().enumerate() {
+            *v = 0.5 * (self.low[i % a] + self.high[i % a]);
+        }
+    }
+
+    /// The warm start `[H, A]` the next call will shift (the last solution).
+    pub fn solution(&self) -> &[f32] {
+        &self.solution
+    }
+
+    /// What the last call found.
+    pub fn stats(&self) -> PlanStats {
+        self.stats
+    }
+
+    /// Preallocates every buffer for a model with `members` members, so that the first
+    /// [`Planner::act`] allocates nothing either.
+    pub fn reserve(&mut self, members: usize) {
+        self.scorer.reserve(members, self.n_cand);
+        self.actor_ws
+            .reserve(members, self.n_actor, self.obs_dim, self.act_dim);
+    }
+
+    /// Plans from `obs` and returns the action to execute. `explore`: training (the
+    /// `train_action` rule) rather than evaluation (the first action of the mean).
+    #[allow(clippy::too_many_arguments)]
+    pub fn act<D: Dynamics + ?Sized, V: Value + ?Sized, A: Actor + ?Sized, R: Rng + ?Sized>(
+        &mut self,
+        obs: &[f32],
+        explore: bool,
+        dynamics: &mut D,
+        value: &mut V,
+        actor: &mut A,
+        task: &dyn TaskFns,
+        rng: &mut R,
+    ) -> Result<&[f32]> {
+        let mut rng = RngRef(rng);
+        if obs.len() != self.obs_dim
+            || dynamics.obs_dim() != self.obs_dim
+            || dynamics.act_dim() != self.act_dim
+        {
+            return Err(Error::Input(format!(
+                "planner: obs has {} entries, model {}x{}, planner {}x{}",
+                obs.len(),
+                dynamics.obs_dim(),
+                dynamics.act_dim(),
+                self.obs_dim,
+                self.act_dim
+            )));
+        }
+        let k = dynamics.members();
+        if k == 0 {
+            return Err(Error::Input("planner: the model has no members".into()));
+        }
+        self.reserve(k);
+        self.warm_start();
+        if self.n_actor > 0 {
+            self.actor_ws.propose(
+                obs,
+                self.n_actor,
+                self.cfg.horizon,
+                self.cfg.actor_noise_std as f32,
+                (&self.low, &self.high),
+                dynamics,
+                actor,
+                &mut rng,
+                &mut self.cand[..self.n_actor * self.cfg.horizon * self.act_dim],
+            )?;
+        }
+        for _ in 0..self.cfg.iterations {
+            match self.cfg.kind {
+                PlannerKind::Arc => arc::sample(self, &mut rng),
+                PlannerKind::Cem => arc::sample(self, &mut rng),
+                PlannerKind::Mppi => mppi::sample(self, &mut rng),
+            }
+            self.scorer.score(
+                obs,
+                &self.cand,
+                self.n_cand,
+                dynamics,
+                value,
+                self.cfg.terminal_q,
+                task,
+                self.gamma,
+                self.cfg.beta_pess as f32,
+                &mut rng,
+                &mut self.score,
+            )?;
+            match self.cfg.kind {
+                PlannerKind::Arc => arc::update(self),
+                PlannerKind::Cem => cem::update(self),
+                PlannerKind::Mppi => mppi::update(self),
+            }
+        }
+        self.finish(explore, &mut rng);
+        Ok(&self.action)
+    }
+
+    /// Step 1: shift the previous solution one step into the mean; the variance restarts.
+    fn warm_start(&mut self) {
+        let (h, a) = (self.cfg.horizon, self.act_dim);
+        self.mean[..(h - 1) * a].copy_from_slice(&self.solution[a..]);
+        let last = (h - 1) * a;
+        for j in 0..a {
+            self.mean[last + j] = match self.cfg.shift_fill {
+                ShiftFill::Repeat => self.solution[last + j],
+                ShiftFill::Zero => 0.5 * (self.low[j] + self.high[j]),
+            };
+        }
+        self.var.copy_from_slice(&self.init_var);
+    }
+
+    /// Step 7: the action to execute and the next warm start.
+    fn finish(&mut self, explore: bool, rng: &mut impl Rng) {
+        let a = self.act_dim;
+        let ha = self.cfg.horizon * a;
+        let sample = explore
+            && self.cfg.train_action == TrainAction::Sample
+            && self.cfg.kind != PlannerKind::Cem;
+        if sample {
+            let u: f64 = rng.random();
+            let mut acc = 0.0;
+            let mut pick = self.n_cand - 1;
+            for (i, w) in self.weight.iter().enumerate() {
+                acc += w;
+                if u < acc {
+                    pick = i;
+                    break;
+                }
+            }
+            self.solution
+                .copy_from_slice(&self.cand[pick * ha..(pick + 1) * ha]);
+        } else {
+            self.solution.copy_from_slice(&self.mean);
+        }
+        self.action.copy_from_slice(&self.solution[..a]);
+    }
+
+    /// Normalised weights exp((R − max R)/η) of the current scores into `self.weight`, and the
+    /// stats. Non-finite scores get zero weight; if none is finite, the weights are uniform.
+    fn softmax_weights(&mut self) {
+        let eta = self.cfg.temperature;
+        let max = self
+            .score
+            .iter()
+            .copied()
+            .filter(|s| s.is_finite())
+            .fold(f64::NEG_INFINITY, f64::max);
+        if max == f64::NEG_INFINITY {
+            let u = 1.0 / self.n_cand as f64;
+            self.weight.fill(u);
+        } else {
+            let mut sum = 0.0;
+            for (w, s) in self.weight.iter_mut().zip(&self.score) {
+                *w = if s.is_finite() {
+                    ((s - max) / eta).exp()
+                } else {
+                    0.0
+                };
+                sum += *w;
+            }
+            for w in self.weight.iter_mut() {
+                *w /= sum;
+            }
+        }
+        self.update_stats(max);
+    }
+
+    fn update_stats(&mut self, best: f64) {
+        let mut mean = 0.0;
+        let mut sq = 0.0;
+        for (w, s) in self.weight.iter().zip(&self.score) {
+            if *w > 0.0 {
+                mean += w * s;
+            }
+            sq += w * w;
+        }
+        self.stats = PlanStats {
+            best_return: best,
+            mean_return: mean,
+            ess: if sq > 0.0 { 1.0 / sq } else { 0.0 },
+        };
+    }
+
+    /// μ_new, σ²_new as the weighted mean and variance of the candidates under `self.weight`,
+    /// then μ ← mm·μ + (1 − mm)·μ_new, σ² ← α·σ² + (1 − α)·σ²_new.
+    fn weighted_update(&mut self, mean_momentum: f32, var_momentum: f32) {
+        let ha = self.cfg.horizon * self.act_dim;
+        for i in 0..ha {
+            let mut m = 0.0f64;
+            for (c, w) in self.weight.iter().enumerate() {
+                m += w * self.cand[c * ha + i] as f64;
+            }
+            let mut v = 0.0f64;
+            for (c, w) in self.weight.iter().enumerate() {
+                let d = self.cand[c * ha + i] as f64 - m;
+                v += w * d * d;
+            }
+            self.mean[i] = mean_momentum * self.mean[i] + (1.0 - mean_momentum) * m as f32;
+            self.var[i] = var_momentum * self.var[i] + (1.0 - var_momentum) * v as f32;
+        }
+    }
+}
+
+/// `&mut R` for a possibly unsized `R` as a sized [`RngCore`] (so it coerces to `dyn RngCore`).
+struct RngRef<'a, R: ?Sized>(&'a mut R);
+
+impl<R: RngCore + ?Sized> RngCore for RngRef<'_, R> {
+    fn next_u32(&mut self) -> u32 {
+        self.0.next_u32()
+    }
+    fn next_u64(&mut self) -> u64 {
+        self.0.next_u64()
+    }
+    fn fill_bytes(&mut self, dst: &mut [u8]) {
+        self.0.fill_bytes(dst)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn planner(fill: ShiftFill) -> Planner {
+        let cfg = PlannerConfig {
+            shift_fill: fill,
+            ..PlannerConfig::default()
+        };
+        Planner::new(&cfg, 0.99, 3, &[-1.0, 0.0], &[1.0, 2.0]).unwrap()
+    }
+
+    #[test]
+    fn warm_start_shifts_as_configured() {
+        for (fill, last) in [
+            (ShiftFill::Repeat, [0.5, 1.5]),
+            (ShiftFill::Zero, [0.0, 1.0]),
+        ] {
+            let mut p = planner(fill);
+            p.solution.copy_from_slice(&[0.1, 0.2, 0.3, 0.4, 0.5, 1.5]);
+            p.var.fill(0.0);
+            p.warm_start();
+            assert_eq!(p.mean, [0.3, 0.4, 0.5, 1.5, last[0], last[1]], "{fill:?}");
+            // The variance restarts at (hi − lo)²/16 every step.
+            assert_eq!(p.var, [0.25, 0.25, 0.25, 0.25, 0.25, 0.25]);
+        }
+    }
+
+    #[test]
+    fn reset_zeroes_the_solution_to_the_midpoint() {
+        let mut p = planner(ShiftFill::Repeat);
+        p.solution.fill(0.7);
+        p.reset();
+        assert_eq!(p.solution(), &[0.0, 1.0, 0.0, 1.0, 0.0, 1.0]);
+    }
+
+    #[test]
+    fn actor_candidates_are_floor_beta_n() {
+        let p = planner(ShiftFill::Repeat);
+        assert_eq!(p.candidates(), (100, 5));
+        let cem = Planner::new(
+            &PlannerConfig {
+                kind: PlannerKind::Cem,
+                ..PlannerConfig::default()
+            },
+            0.99,
+            3,
+            &[-1.0],
+            &[1.0],
+        )
+        .unwrap();
+        assert_eq!(cem.candidates(), (100, 0));
+    }
+}

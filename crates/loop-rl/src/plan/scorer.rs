@@ -1,0 +1,182 @@
+//! The batched trajectory scorer shared by ARC, CEM and MPPI (spec §2.4 steps 4–5).
+//!
+//! Candidate `c` is replicated into every member `k` × particle `p`: row `c·P + p` of member slice
+//! `k` in `[K, C·P, ·]` (TS-∞: a row keeps its member for the whole horizon; particles differ only
+//! by the sampled noise). For `t = 1..H−1`: one model step for all rows,
+//! `R += alive · γ^{t−1} · r̂(s_t, a_t)`, then rows whose predicted `s_{t+1}` is terminal stop
+//! (`alive = false`). Finally `R += alive · γ^{H−1} · Q(s_H, a_H)`. The score of a candidate is
+//! the mean of R over members × particles, minus `β_pess` × the variance across members of the
+//! per-member mean return.
+
+use super::{Dynamics, Value};
+use crate::config::TerminalQ;
+use crate::error::{Error, Result};
+use loop_envs::TaskFns;
+use rand::RngCore;
+
+/// Buffers of the scorer; they grow to the largest `[K, C·P]` once and are then reused.
+#[derive(Debug, Default)]
+pub struct Scorer {
+    obs_dim: usize,
+    act_dim: usize,
+    horizon: usize,
+    particles: usize,
+    obs: Vec<f32>,
+    next: Vec<f32>,
+    act: Vec<f32>,
+    reward: Vec<f32>,
+    q: Vec<f32>,
+    ret: Vec<f32>,
+    alive: Vec<bool>,
+    term: Vec<bool>,
+}
+
+impl Scorer {
+    pub fn new(obs_dim: usize, act_dim: usize, horizon: usize, particles: usize) -> Self {
+        Self {
+            obs_dim,
+            act_dim,
+            horizon,
+            particles,
+            ..Self::default()
+        }
+    }
+
+    /// Grows the buffers for `members` × `candidates` × particles rows (no-op when large enough).
+    pub fn reserve(&mut self, members: usize, candidates: usize) {
+        let rows = members * candidates * self.particles;
+        let grow = |v: &mut Vec<f32>, n: usize| {
+            if v.len() < n {
+                v.resize(n, 0.0);
+            }
+        };
+        grow(&mut self.obs, rows * self.obs_dim);
+        grow(&mut self.next, rows * self.obs_dim);
+        grow(&mut self.act, rows * self.act_dim);
+        grow(&mut self.reward, rows);
+        grow(&mut self.q, rows);
+        grow(&mut self.ret, rows);
+        if self.alive.len() < rows {
+            self.alive.resize(rows, true);
+            self.term.resize(rows, false);
+        }
+    }
+
+    /// Scores `candidates` action sequences `cand` `[C, H, A]` from state `s0` into `out` `[C]`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn score<D: Dynamics + ?Sized, V: Value + ?Sized>(
+        &mut self,
+        s0: &[f32],
+        cand: &[f32],
+        candidates: usize,
+        dynamics: &mut D,
+        value: &mut V,
+        which: TerminalQ,
+        task: &dyn TaskFns,
+        gamma: f32,
+        beta_pess: f32,
+        rng: &mut dyn RngCore,
+        out: &mut [f64],
+    ) -> Result<()> {
+        let (o, a, h, p) = (self.obs_dim, self.act_dim, self.horizon, self.particles);
+        let k = dynamics.members();
+        if s0.len() != o || cand.len() < candidates * h * a || out.len() < candidates {
+            return Err(Error::Input(format!(
+                "scorer: state {} (want {o}), candidates {} (want {}), out {}",
+                s0.len(),
+                cand.len(),
+                candidates * h * a,
+                out.len()
+            )));
+        }
+        self.reserve(k, candidates);
+        let per = candidates * p;
+        let rows = k * per;
+        let (mut obs, mut next) = (&mut self.obs[..rows * o], &mut self.next[..rows * o]);
+        let act = &mut self.act[..rows * a];
+        let reward = &mut self.reward[..rows];
+        let ret = &mut self.ret[..rows];
+        let alive = &mut self.alive[..rows];
+        let term = &mut self.term[..rows];
+        for row in obs.chunks_exact_mut(o) {
+            row.copy_from_slice(s0);
+        }
+        ret.fill(0.0);
+        alive.fill(true);
+        let mut disc = 1.0f32;
+        for t in 0..h {
+            fill_actions(act, cand, t, h, a, candidates, p, k);
+            if t + 1 == h {
+                break;
+            }
+            dynamics.step(obs, act, per, rng, next, reward)?;
+            for ((r, &rw), &al) in ret.iter_mut().zip(reward.iter()).zip(alive.iter()) {
+                if al {
+                    *r += disc * rw;
+                }
+            }
+            task.is_terminal(next, term);
+            for (al, &te) in alive.iter_mut().zip(term.iter()) {
+                *al = *al && !te;
+            }
+            std::mem::swap(&mut obs, &mut next);
+            disc *= gamma;
+        }
+        let q = &mut self.q[..rows];
+        value.q(obs, act, rows, which, q)?;
+        for ((r, &qv), &al) in ret.iter_mut().zip(q.iter()).zip(alive.iter()) {
+            if al {
+                *r += disc * qv;
+            }
+        }
+        reduce(ret, k, candidates, p, beta_pess, &mut out[..candidates]);
+        Ok(())
+    }
+}
+
+/// Actions of step `t` for every row: row `c·P + p` of every member slice gets `cand[c, t]`.
+#[allow(clippy::too_many_arguments)]
+fn fill_actions(
+    act: &mut [f32],
+    cand: &[f32],
+    t: usize,
+    h: usize,
+    a: usize,
+    candidates: usize,
+    p: usize,
+    k: usize,
+) {
+    let per = candidates * p;
+    let (first, rest) = act.split_at_mut(per * a);
+    for c in 0..candidates {
+        let src = &cand[(c * h + t) * a..(c * h + t + 1) * a];
+        for row in first[c * p * a..(c + 1) * p * a].chunks_exact_mut(a) {
+            row.copy_from_slice(src);
+        }
+    }
+    for slice in rest.chunks_exact_mut(per * a).take(k - 1) {
+        slice.copy_from_slice(first);
+    }
+}
+
+/// Score of each candidate: mean over members × particles of `ret` `[K, C, P]`, minus
+/// `β_pess` × the (population) variance across members of the per-member mean.
+fn reduce(ret: &[f32], k: usize, candidates: usize, p: usize, beta_pess: f32, out: &mut [f64]) {
+    let per = candidates * p;
+    let member_mean = |m: usize, c: usize| -> f64 {
+        let row = &ret[m * per + c * p..m * per + (c + 1) * p];
+        row.iter().map(|&v| v as f64).sum::<f64>() / p as f64
+    };
+    for (c, o) in out.iter_mut().enumerate() {
+        let mean = (0..k).map(|m| member_mean(m, c)).sum::<f64>() / k as f64;
+        let var = if beta_pess != 0.0 {
+            (0..k)
+                .map(|m| (member_mean(m, c) - mean).powi(2))
+                .sum::<f64>()
+                / k as f64
+        } else {
+            0.0
+        };
+        *o = mean - beta_pess as f64 * var;
+    }
+}

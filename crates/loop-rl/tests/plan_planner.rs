@@ -1,0 +1,357 @@
+//! ARC, CEM and MPPI on toy problems with known optima, and the scorer's exact arithmetic.
+
+mod plan_common;
+
+use loop_envs::{NeverTerminal, TaskFns};
+use loop_rl::config::{PlannerConfig, PlannerKind, TerminalQ, TrainAction};
+use loop_rl::plan::{Planner, Scorer, ZeroValue};
+use plan_common::{ConstActor, Constant, GainActor, Linear, Quadratic};
+use rand::SeedableRng;
+use rand_pcg::Pcg64;
+
+const S0: [f32; 2] = [0.5, -0.3];
+const LOW: [f32; 2] = [-1.0, -1.0];
+const HIGH: [f32; 2] = [1.0, 1.0];
+
+fn cfg(kind: PlannerKind) -> PlannerConfig {
+    PlannerConfig {
+        kind,
+        ..PlannerConfig::default()
+    }
+}
+
+/// Linear dynamics s' = s + a, reward −scale·|s'|², terminal value −scale·|s + a|²: from S0 the
+/// best first action is −S0 (reach the origin at once and stay there).
+fn lq_first_action(c: &PlannerConfig, seed: u64, scale: f32) -> Vec<f32> {
+    let mut planner = Planner::new(c, 0.99, 2, &LOW, &HIGH).unwrap();
+    let mut dynamics = Linear::new(2, 3, 0.0, scale);
+    let mut value = Quadratic {
+        target: vec![0.0, 0.0],
+        scale,
+    };
+    // A poor actor: ARC must still find the optimum.
+    let mut actor = ConstActor(vec![0.9, 0.9]);
+    let mut rng = Pcg64::seed_from_u64(seed);
+    planner
+        .act(
+            &S0,
+            false,
+            &mut dynamics,
+            &mut value,
+            &mut actor,
+            &NeverTerminal,
+            &mut rng,
+        )
+        .unwrap()
+        .to_vec()
+}
+
+/// The largest error of the first action over 10 seeds, with the spec's defaults (one call,
+/// 5 iterations, starting from μ = 0, σ = 0.5: the prior's error is 0.5).
+fn worst_lq_error(kind: PlannerKind, scale: f32) -> f32 {
+    (0..10)
+        .map(|seed| {
+            let a = lq_first_action(&cfg(kind), seed, scale);
+            (a[0] + 0.5).abs().max((a[1] - 0.3).abs())
+        })
+        .fold(0.0, f32::max)
+}
+
+fn assert_near(a: &[f32], b: &[f32], tol: f32, what: &str) {
+    let err = a
+        .iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0f32, f32::max);
+    assert!(
+        err <= tol,
+        "{what}: {a:?} vs {b:?} (max error {err} > {tol})"
+    );
+}
+
+#[test]
+fn arc_converges_to_the_lq_optimum() {
+    let err = worst_lq_error(PlannerKind::Arc, 5.0);
+    assert!(err <= 0.2, "Arc: worst first-action error {err} > 0.2");
+}
+
+#[test]
+fn cem_converges_to_the_lq_optimum() {
+    let err = worst_lq_error(PlannerKind::Cem, 5.0);
+    assert!(err <= 0.1, "Cem: worst first-action error {err} > 0.1");
+}
+
+#[test]
+fn mppi_converges_to_the_lq_optimum() {
+    let err = worst_lq_error(PlannerKind::Mppi, 2.0);
+    assert!(err <= 0.15, "Mppi: worst first-action error {err} > 0.15");
+}
+
+#[test]
+fn a_terminal_value_that_prefers_one_action_wins() {
+    // H = 1: the score is Q(s, a_1) alone.
+    for kind in [PlannerKind::Arc, PlannerKind::Cem, PlannerKind::Mppi] {
+        let c = PlannerConfig {
+            horizon: 1,
+            ..cfg(kind)
+        };
+        let mut planner = Planner::new(&c, 0.99, 2, &LOW, &HIGH).unwrap();
+        let mut value = Quadratic {
+            target: vec![0.8, 0.2],
+            scale: 50.0,
+        };
+        let mut rng = Pcg64::seed_from_u64(7);
+        // s = 0 so the preferred action is the target itself.
+        let a = planner
+            .act(
+                &[0.0, 0.0],
+                false,
+                &mut Linear::new(2, 2, 0.0, 1.0),
+                &mut value,
+                &mut ConstActor(vec![-0.5, -0.5]),
+                &NeverTerminal,
+                &mut rng,
+            )
+            .unwrap()
+            .to_vec();
+        assert_near(&a, &[0.8, 0.2], 0.1, &format!("{kind:?}"));
+    }
+}
+
+#[test]
+fn actor_fraction_one_yields_only_actor_sequences() {
+    let c = PlannerConfig {
+        actor_fraction: 1.0,
+        ..PlannerConfig::default()
+    };
+    let mut planner = Planner::new(&c, 0.99, 2, &LOW, &HIGH).unwrap();
+    assert_eq!(planner.candidates(), (100, 100));
+    let mut rng = Pcg64::seed_from_u64(3);
+    let mut dynamics = Linear::new(2, 3, 0.05, 20.0);
+    let mut value = Quadratic {
+        target: vec![0.0, 0.0],
+        scale: 20.0,
+    };
+    for explore in [false, true] {
+        planner.reset();
+        let a = planner
+            .act(
+                &S0,
+                explore,
+                &mut dynamics,
+                &mut value,
+                &mut GainActor(0.5),
+                &NeverTerminal,
+                &mut rng,
+            )
+            .unwrap()
+            .to_vec();
+        // Every candidate starts with π(S0) = −0.5·S0, so the plan does too.
+        assert_near(&a, &[-0.25, 0.15], 1e-6, "β = 1");
+        // And the whole solution is an actor rollout: a_t = −0.5 s_t, |a_t| ≤ 0.15-ish, never
+        // the Gaussian's.
+        for (t, v) in planner.solution().iter().enumerate() {
+            assert!(v.abs() <= 0.3, "slot {t}: {v}");
+        }
+    }
+}
+
+/// Value ±1e6 by the sign of the first coordinate of the last action a_H.
+struct Huge;
+impl loop_rl::plan::Value for Huge {
+    fn q(
+        &mut self,
+        _: &[f32],
+        actions: &[f32],
+        _: usize,
+        _: TerminalQ,
+        out: &mut [f32],
+    ) -> loop_rl::Result<()> {
+        for (y, a) in out.iter_mut().zip(actions.chunks_exact(2)) {
+            *y = if a[0] > 0.0 { 1e6 } else { -1e6 };
+        }
+        Ok(())
+    }
+}
+
+#[test]
+fn weights_stay_finite_with_huge_returns() {
+    for kind in [PlannerKind::Arc, PlannerKind::Cem, PlannerKind::Mppi] {
+        for explore in [false, true] {
+            let mut planner = Planner::new(&cfg(kind), 0.99, 2, &LOW, &HIGH).unwrap();
+            let mut rng = Pcg64::seed_from_u64(11);
+            let a = planner
+                .act(
+                    &S0,
+                    explore,
+                    &mut Linear::new(2, 3, 0.0, 1.0),
+                    &mut Huge,
+                    &mut ConstActor(vec![-0.5, 0.0]),
+                    &NeverTerminal,
+                    &mut rng,
+                )
+                .unwrap()
+                .to_vec();
+            assert!(a.iter().all(|v| v.is_finite()), "{kind:?}: {a:?}");
+            // Q(s_H, a_H) reads the last action (slot H − 1 = 2).
+            let last = planner.solution()[4];
+            assert!(
+                last > 0.0,
+                "{kind:?}: the +1e6 half must win, got a_H[0] = {last}"
+            );
+            let s = planner.stats();
+            assert!(s.best_return.is_finite() && s.mean_return.is_finite() && s.ess >= 1.0);
+        }
+    }
+}
+
+/// Terminal once the first coordinate exceeds 0.5.
+struct Cliff;
+impl TaskFns for Cliff {
+    fn is_terminal(&self, obs: &[f32], out: &mut [bool]) {
+        for (t, s) in out.iter_mut().zip(obs.chunks_exact(2)) {
+            *t = s[0] > 0.5;
+        }
+    }
+}
+
+#[test]
+fn termination_zeroes_later_rewards_and_the_terminal_value() {
+    // Reward −|s'|² + bias (bias 1 on member 0, 3 on member 1), terminal value 100.
+    let mut dynamics = Linear::new(2, 2, 0.0, 0.0);
+    dynamics.bias = vec![1.0, 3.0];
+    let gamma = 0.9f32;
+    let mut scorer = Scorer::new(2, 2, 3, 2);
+    // Three candidates [C, H = 3, A = 2] from s0 = 0.
+    let cand = [
+        // terminal after step 1 (s1 = 0.6): only r(s0, a0) counts.
+        0.6, 0.0, 0.0, 0.0, 0.0, 0.0, //
+        // terminal after step 2 (s2 = 0.3 + 0.3): r0 + γ r1.
+        0.3, 0.0, 0.3, 0.0, 0.0, 0.0, //
+        // never terminal: r0 + γ r1 + γ² Q.
+        0.1, 0.0, 0.1, 0.0, 0.9, 0.0,
+    ];
+    let mut out = [0.0f64; 3];
+    let mut rng = Pcg64::seed_from_u64(0);
+    for (beta_pess, var) in [(0.0f32, 0.0f32), (0.5, 1.0)] {
+        scorer
+            .score(
+                &[0.0, 0.0],
+                &cand,
+                3,
+                &mut dynamics,
+                &mut Constant(100.0),
+                TerminalQ::Q1,
+                &Cliff,
+                gamma,
+                beta_pess,
+                &mut rng,
+                &mut out,
+            )
+            .unwrap();
+        // Per member the returns differ by the bias per counted reward; the mean bias is 2 and
+        // the variance across members is 1 per counted reward squared.
+        let r1 = 2.0;
+        let want = [
+            r1 - beta_pess * var,
+            r1 + gamma * r1 - beta_pess * var * (1.0 + gamma).powi(2),
+            r1 + gamma * r1 + gamma * gamma * 100.0 - beta_pess * var * (1.0 + gamma).powi(2),
+        ];
+        for c in 0..3 {
+            assert!(
+                (out[c] as f32 - want[c]).abs() < 1e-4,
+                "β_pess {beta_pess}, candidate {c}: {} vs {}",
+                out[c],
+                want[c]
+            );
+        }
+    }
+}
+
+#[test]
+fn discount_off_sums_plainly() {
+    let mut scorer = Scorer::new(2, 2, 3, 1);
+    let mut dynamics = Linear::new(2, 1, 0.0, 0.0);
+    dynamics.bias = vec![1.0];
+    let cand = [0.0f32; 6];
+    let mut out = [0.0f64; 1];
+    let mut rng = Pcg64::seed_from_u64(0);
+    for (gamma, want) in [(1.0f32, 12.0f32), (0.5, 1.0 + 0.5 + 0.25 * 10.0)] {
+        scorer
+            .score(
+                &[0.0, 0.0],
+                &cand,
+                1,
+                &mut dynamics,
+                &mut Constant(10.0),
+                TerminalQ::Q1,
+                &NeverTerminal,
+                gamma,
+                0.0,
+                &mut rng,
+                &mut out,
+            )
+            .unwrap();
+        assert!((out[0] as f32 - want).abs() < 1e-5, "γ {gamma}: {}", out[0]);
+    }
+}
+
+#[test]
+fn same_seed_same_actions() {
+    for kind in [PlannerKind::Arc, PlannerKind::Cem, PlannerKind::Mppi] {
+        let run = |seed: u64| -> Vec<f32> {
+            let mut planner = Planner::new(&cfg(kind), 0.99, 2, &LOW, &HIGH).unwrap();
+            let mut dynamics = Linear::new(2, 3, 0.1, 5.0);
+            let mut rng = Pcg64::seed_from_u64(seed);
+            let mut s = S0.to_vec();
+            let mut actions = Vec::new();
+            for _ in 0..4 {
+                let a = planner
+                    .act(
+                        &s,
+                        true,
+                        &mut dynamics,
+                        &mut ZeroValue,
+                        &mut GainActor(1.0),
+                        &NeverTerminal,
+                        &mut rng,
+                    )
+                    .unwrap()
+                    .to_vec();
+                for j in 0..2 {
+                    s[j] += 0.5 * a[j];
+                }
+                actions.extend(a);
+            }
+            actions
+        };
+        let (a, b, c) = (run(5), run(5), run(6));
+        assert_eq!(a, b, "{kind:?}: same seed, same actions");
+        assert_ne!(a, c, "{kind:?}: another seed, other actions");
+    }
+}
+
+#[test]
+fn train_time_sample_executes_a_candidate_and_keeps_it() {
+    let c = PlannerConfig {
+        train_action: TrainAction::Sample,
+        ..PlannerConfig::default()
+    };
+    let mut planner = Planner::new(&c, 0.99, 2, &LOW, &HIGH).unwrap();
+    let mut rng = Pcg64::seed_from_u64(2);
+    let a = planner
+        .act(
+            &S0,
+            true,
+            &mut Linear::new(2, 3, 0.0, 20.0),
+            &mut ZeroValue,
+            &mut GainActor(1.0),
+            &NeverTerminal,
+            &mut rng,
+        )
+        .unwrap()
+        .to_vec();
+    // The executed action is the first slot of the kept solution, and it is in the bounds.
+    assert_eq!(&planner.solution()[..2], &a[..]);
+    assert!(a.iter().all(|v| (-1.0..=1.0).contains(v)));
+}
