@@ -10,6 +10,9 @@ double-softplus log-variance bounds, mean + exp(logvar / 2) eps, s + ds), termin
 rows (Q1 used), average, exp((R - max R) / eta) weights, mean / variance update with momentum; draw
 the executed candidate. Prints one JSON object like `loop-rl bench plan --json`.
 
+As in loop-rl, the first model step is evaluated once per (member, candidate) and sampled P times
+(its P particles share the input); `--naive` evaluates it once per particle as the authors' code.
+
 Run with PYTHONPATH pointing at a PyTorch install; never installed by setup or CI.
 """
 
@@ -51,6 +54,11 @@ def main():
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--calls", type=int, default=60)
     ap.add_argument("--warmup", type=int, default=5)
+    ap.add_argument(
+        "--naive",
+        action="store_true",
+        help="evaluate the first step once per particle (as the authors' code) instead of once per candidate",
+    )
     args = ap.parse_args()
     o, a = (int(v) for v in args.env_dims.split(","))
     torch.set_num_threads(args.threads)
@@ -76,14 +84,20 @@ def main():
     obs = torch.empty(o).uniform_(-1, 1, generator=gen)
     solution = torch.zeros(H, a)
 
-    def model_step(s, u):
-        # s: [K, rows, o], u: [K, rows, a]
+    def model_step(s, u, particles=1):
+        # s: [K, rows, o], u: [K, rows, a]; with particles > 1 each input row is sampled
+        # `particles` times (rows r*particles + p of the output).
         x = (torch.cat([s, u], -1) - in_mean) * in_inv_std
         y = forward(mw, mb, x, F.silu)
         mean, lv = y[..., : o + 1], y[..., o + 1 :]
         lv = hi_lv - F.softplus(hi_lv - lv)
         lv = lo_lv + F.softplus(lv - lo_lv)
-        y = mean + torch.exp(0.5 * lv) * torch.randn_like(mean)
+        std = torch.exp(0.5 * lv)
+        if particles > 1:
+            mean = mean.repeat_interleave(particles, 1)
+            std = std.repeat_interleave(particles, 1)
+            s = s.repeat_interleave(particles, 1)
+        y = mean + std * torch.randn_like(mean)
         return s + y[..., :o], y[..., o]
 
     def actor_det(s):
@@ -118,7 +132,12 @@ def main():
             ret = torch.zeros(K, N * P)
             disc = 1.0
             for t in range(H - 1):
-                s, r = model_step(s, rows[:, :, t])
+                if t == 0 and not args.naive:
+                    # all particles of a candidate share (s0, a_1): one forward per candidate
+                    first = cand[:, 0].unsqueeze(0).expand(K, N, a)
+                    s, r = model_step(obs.expand(K, N, o), first, P)
+                else:
+                    s, r = model_step(s, rows[:, :, t])
                 ret = ret + disc * r
                 disc *= gamma
             q = forward(qw, qb, torch.cat([s, rows[:, :, H - 1]], -1).reshape(-1, d), F.relu)
@@ -150,6 +169,7 @@ def main():
             {
                 "bench": "plan",
                 "impl": "pytorch",
+                "first_step": "per particle" if args.naive else "per candidate",
                 "torch": torch.__version__,
                 "threads": torch.get_num_threads(),
                 "calls": args.calls,

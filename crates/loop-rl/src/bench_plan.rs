@@ -4,7 +4,9 @@
 //! are computed (23 → 4×200 SiLU → 2·(17 + 1) for HalfCheetah's 17 + 6 dims), 256×256 actor and
 //! twin critic. The dynamics here has the real model's arithmetic: standardised `[s, a]`, one
 //! batched forward over `[elites, rows, features]`, the double-softplus log-variance bounds, a
-//! sample mean + exp(½·logvar)·ε, Δs added to s, the last output as the reward.
+//! sample mean + exp(½·logvar)·ε, Δs added to s, the last output as the reward. It implements
+//! [`Dynamics::step_particles`]: the first step is evaluated once per (member, candidate) and
+//! sampled once per particle.
 
 use crate::config::PlannerConfig;
 use crate::error::{Error, Result};
@@ -12,9 +14,8 @@ use crate::plan::{
     ActorWorkspace, CriticValue, CriticWorkspace, DeterministicActor, Dynamics, Planner,
 };
 use loop_envs::NeverTerminal;
-use loop_nn::{
-    Activation, Device, EnsembleMlp, InferenceWorkspace, LogVarBounds, TanhGaussian, TwinQ,
-};
+use loop_nn::kernels::{fast_exp, fast_softplus};
+use loop_nn::{Activation, Device, EnsembleMlp, InferenceWorkspace, TanhGaussian, TwinQ};
 use rand::{Rng, RngCore, SeedableRng};
 use rand_distr::{Distribution, StandardNormal};
 use rand_pcg::Pcg64;
@@ -27,7 +28,6 @@ fn nn(e: loop_nn::Error) -> Error {
 /// A random probabilistic ensemble (the elites only) with the real model's step arithmetic.
 pub struct RandomEnsemble {
     net: EnsembleMlp,
-    bounds: LogVarBounds,
     obs_dim: usize,
     act_dim: usize,
     in_mean: Vec<f32>,
@@ -58,10 +58,8 @@ impl RandomEnsemble {
             rng,
         )
         .map_err(nn)?;
-        let bounds = LogVarBounds::fixed_default(obs_dim + 1, &Device::Cpu).map_err(nn)?;
         Ok(Self {
             net,
-            bounds,
             obs_dim,
             act_dim,
             in_mean: (0..d).map(|_| rng.random_range(-0.1..0.1)).collect(),
@@ -73,30 +71,16 @@ impl RandomEnsemble {
     }
 }
 
-impl Dynamics for RandomEnsemble {
-    fn obs_dim(&self) -> usize {
-        self.obs_dim
-    }
-    fn act_dim(&self) -> usize {
-        self.act_dim
-    }
-    fn members(&self) -> usize {
-        self.net.members()
-    }
-    fn step(
-        &mut self,
-        obs: &[f32],
-        actions: &[f32],
-        rows: usize,
-        rng: &mut dyn RngCore,
-        next_obs: &mut [f32],
-        reward: &mut [f32],
-    ) -> Result<()> {
+impl RandomEnsemble {
+    /// The bounded outputs `[K, rows, 2·(O + 1)]` for standardised `[s, a]` rows.
+    fn predict(&mut self, obs: &[f32], actions: &[f32], rows: usize) -> Result<()> {
         let (o, a, k) = (self.obs_dim, self.act_dim, self.net.members());
         let (d, od) = (o + a, 2 * (o + 1));
         let n = k * rows;
         if self.x.len() < n * d {
             self.x.resize(n * d, 0.0);
+        }
+        if self.out.len() < n * od {
             self.out.resize(n * od, 0.0);
         }
         let (x, out) = (&mut self.x[..n * d], &mut self.out[..n * od]);
@@ -118,23 +102,93 @@ impl Dynamics for RandomEnsemble {
         self.net
             .infer(x, rows, false, out, &mut self.ws)
             .map_err(nn)?;
-        self.bounds.apply_to_outputs(out).map_err(nn)?;
+        // The real model's double-softplus bounds (lo = −10, hi = 0.5).
         let h = o + 1;
-        for (i, ((y, s), nx)) in out
+        for row in out.chunks_exact_mut(od) {
+            for v in &mut row[h..] {
+                let lv = LV_HI - fast_softplus(LV_HI - *v);
+                *v = LV_LO + fast_softplus(lv - LV_LO);
+            }
+        }
+        Ok(())
+    }
+
+    /// One sample `s + mean + exp(½·logvar)·ε` of output row `y` for state `s`.
+    fn sample(&self, y: &[f32], s: &[f32], rng: &mut dyn RngCore, next: &mut [f32]) -> f32 {
+        let o = self.obs_dim;
+        let (mean, lv) = y.split_at(o + 1);
+        for (((x, sj), m), l) in next.iter_mut().zip(s).zip(mean).zip(lv) {
+            let eps: f32 = StandardNormal.sample(&mut *rng);
+            *x = sj + m + fast_exp(0.5 * l) * eps;
+        }
+        let eps: f32 = StandardNormal.sample(&mut *rng);
+        mean[o] + fast_exp(0.5 * lv[o]) * eps
+    }
+}
+
+const LV_LO: f32 = -10.0;
+const LV_HI: f32 = 0.5;
+
+impl Dynamics for RandomEnsemble {
+    fn obs_dim(&self) -> usize {
+        self.obs_dim
+    }
+    fn act_dim(&self) -> usize {
+        self.act_dim
+    }
+    fn members(&self) -> usize {
+        self.net.members()
+    }
+    fn step(
+        &mut self,
+        obs: &[f32],
+        actions: &[f32],
+        rows: usize,
+        rng: &mut dyn RngCore,
+        next_obs: &mut [f32],
+        reward: &mut [f32],
+    ) -> Result<()> {
+        self.predict(obs, actions, rows)?;
+        let (o, od) = (self.obs_dim, 2 * (self.obs_dim + 1));
+        let n = self.net.members() * rows;
+        let out = std::mem::take(&mut self.out);
+        for (i, ((y, s), nx)) in out[..n * od]
             .chunks_exact(od)
             .zip(obs.chunks_exact(o))
             .zip(next_obs.chunks_exact_mut(o))
             .enumerate()
         {
-            let (mean, lv) = y.split_at(h);
-            for (((x, sj), m), l) in nx.iter_mut().zip(s).zip(mean).zip(lv) {
-                let eps: f32 = StandardNormal.sample(&mut *rng);
-                *x = sj + m + (0.5 * l).exp() * eps;
-            }
-            let eps: f32 = StandardNormal.sample(&mut *rng);
-            reward[i] = mean[o] + (0.5 * lv[o]).exp() * eps;
+            reward[i] = self.sample(y, s, rng, nx);
         }
+        self.out = out;
         Ok(())
+    }
+    fn step_particles(
+        &mut self,
+        obs: &[f32],
+        actions: &[f32],
+        rows: usize,
+        particles: usize,
+        rng: &mut dyn RngCore,
+        next_obs: &mut [f32],
+        reward: &mut [f32],
+    ) -> Result<bool> {
+        self.predict(obs, actions, rows)?;
+        let (o, od) = (self.obs_dim, 2 * (self.obs_dim + 1));
+        let n = self.net.members() * rows;
+        let out = std::mem::take(&mut self.out);
+        for (i, (y, s)) in out[..n * od]
+            .chunks_exact(od)
+            .zip(obs.chunks_exact(o))
+            .enumerate()
+        {
+            for q in 0..particles {
+                let r = i * particles + q;
+                reward[r] = self.sample(y, s, rng, &mut next_obs[r * o..(r + 1) * o]);
+            }
+        }
+        self.out = out;
+        Ok(true)
     }
 }
 
@@ -152,7 +206,13 @@ fn flops_per_call(cfg: &PlannerConfig, k: usize, o: usize, a: usize, hidden: &[u
     let n_act = (cfg.actor_fraction * n as f64).floor() as usize;
     let h = cfg.horizon;
     let rows = (k * n * cfg.particles) as f64;
-    let iter = rows * (h - 1) as f64 * mlp(&model) + rows * 2.0 * mlp(&critic);
+    // The first model step runs once per (member, candidate): its particles share the input.
+    let model_rows = if h > 1 {
+        (k * n) as f64 + rows * (h - 2) as f64
+    } else {
+        0.0
+    };
+    let iter = model_rows * mlp(&model) + rows * 2.0 * mlp(&critic);
     let propose = (n_act * h) as f64 * mlp(&actor) + (k * n_act * (h - 1)) as f64 * mlp(&model);
     cfg.iterations as f64 * iter + propose
 }

@@ -42,13 +42,19 @@ static GLOBAL: Counting = Counting;
 
 #[test]
 fn planning_allocates_nothing_when_warm() {
-    for kind in [PlannerKind::Arc, PlannerKind::Cem, PlannerKind::Mppi] {
+    for (kind, shared) in [
+        (PlannerKind::Arc, false),
+        (PlannerKind::Arc, true),
+        (PlannerKind::Cem, false),
+        (PlannerKind::Mppi, true),
+    ] {
         let cfg = PlannerConfig {
             kind,
             ..PlannerConfig::default()
         };
         let mut planner = Planner::new(&cfg, 0.99, 2, &[-1.0, -1.0], &[1.0, 1.0]).unwrap();
         let mut dynamics = Linear::new(2, 5, 0.1, 1.0);
+        dynamics.shared = shared;
         let mut value = Quadratic {
             target: vec![0.0, 0.0],
             scale: 1.0,
@@ -76,7 +82,7 @@ fn planning_allocates_nothing_when_warm() {
         assert_eq!(
             counts,
             [0, 0, 0, 0],
-            "{kind:?}: allocations per planning step"
+            "{kind:?} (shared first step: {shared}): allocations per planning step"
         );
     }
 }

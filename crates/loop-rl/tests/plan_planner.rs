@@ -355,3 +355,41 @@ fn train_time_sample_executes_a_candidate_and_keeps_it() {
     assert_eq!(&planner.solution()[..2], &a[..]);
     assert!(a.iter().all(|v| (-1.0..=1.0).contains(v)));
 }
+
+#[test]
+fn a_shared_first_step_scores_like_the_replicated_one() {
+    // Noise-free toy: a model that evaluates the first step once per candidate (step_particles)
+    // and one that is given every particle's row must score every candidate identically.
+    let mut rng = Pcg64::seed_from_u64(4);
+    let cand: Vec<f32> = (0..7 * 3 * 2)
+        .map(|i| ((i * 37 % 19) as f32 / 9.5) - 1.0)
+        .collect();
+    let mut scores = Vec::new();
+    for shared in [false, true] {
+        let mut dynamics = Linear::new(2, 3, 0.0, 2.0);
+        dynamics.bias = vec![0.5, -0.25, 1.0];
+        dynamics.shared = shared;
+        let mut scorer = Scorer::new(2, 2, 3, 4);
+        let mut out = [0.0f64; 7];
+        scorer
+            .score(
+                &S0,
+                &cand,
+                7,
+                &mut dynamics,
+                &mut Quadratic {
+                    target: vec![0.1, 0.2],
+                    scale: 3.0,
+                },
+                TerminalQ::Q1,
+                &Cliff,
+                0.9,
+                0.3,
+                &mut rng,
+                &mut out,
+            )
+            .unwrap();
+        scores.push(out);
+    }
+    assert_eq!(scores[0], scores[1]);
+}

@@ -44,6 +44,28 @@ pub trait Dynamics {
         next_obs: &mut [f32],
         reward: &mut [f32],
     ) -> Result<()>;
+
+    /// The first step of a rollout, where the `particles` rows of a candidate share their input:
+    /// `obs` `[K, rows, obs_dim]`, `actions` `[K, rows, act_dim]` → `next_obs`
+    /// `[K, rows·particles, obs_dim]` and `reward` `[K, rows·particles]`, row `r·particles + p`
+    /// of slice `k` one sample from member `k`'s prediction for input row `r`. A model that
+    /// overrides this evaluates each shared input once (the planner's first step costs
+    /// 1/particles of the others); the default returns `Ok(false)` ("not supported") and the
+    /// scorer replicates the rows and calls [`Dynamics::step`] instead.
+    #[allow(clippy::too_many_arguments)]
+    fn step_particles(
+        &mut self,
+        obs: &[f32],
+        actions: &[f32],
+        rows: usize,
+        particles: usize,
+        rng: &mut dyn RngCore,
+        next_obs: &mut [f32],
+        reward: &mut [f32],
+    ) -> Result<bool> {
+        let _ = (obs, actions, rows, particles, rng, next_obs, reward);
+        Ok(false)
+    }
 }
 
 /// The terminal value Q(s_H, a_H).

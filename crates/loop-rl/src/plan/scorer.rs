@@ -98,18 +98,38 @@ impl Scorer {
         let ret = &mut self.ret[..rows];
         let alive = &mut self.alive[..rows];
         let term = &mut self.term[..rows];
-        for row in obs.chunks_exact_mut(o) {
-            row.copy_from_slice(s0);
-        }
         ret.fill(0.0);
         alive.fill(true);
+        // The first step: every particle of a candidate has the same input (s0, a_1).
+        let mut shared = false;
+        if h > 1 && p > 1 {
+            let (kc_obs, kc_act) = (
+                &mut obs[..k * candidates * o],
+                &mut act[..k * candidates * a],
+            );
+            for row in kc_obs.chunks_exact_mut(o) {
+                row.copy_from_slice(s0);
+            }
+            for (r, row) in kc_act.chunks_exact_mut(a).enumerate() {
+                let c = r % candidates;
+                row.copy_from_slice(&cand[c * h * a..c * h * a + a]);
+            }
+            shared = dynamics.step_particles(kc_obs, kc_act, candidates, p, rng, next, reward)?;
+        }
+        if !shared {
+            for row in obs.chunks_exact_mut(o) {
+                row.copy_from_slice(s0);
+            }
+        }
         let mut disc = 1.0f32;
         for t in 0..h {
             fill_actions(act, cand, t, h, a, candidates, p, k);
             if t + 1 == h {
                 break;
             }
-            dynamics.step(obs, act, per, rng, next, reward)?;
+            if !(t == 0 && shared) {
+                dynamics.step(obs, act, per, rng, next, reward)?;
+            }
             for ((r, &rw), &al) in ret.iter_mut().zip(reward.iter()).zip(alive.iter()) {
                 if al {
                     *r += disc * rw;

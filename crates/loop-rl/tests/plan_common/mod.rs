@@ -7,13 +7,15 @@ use rand::RngCore;
 use rand_distr::{Distribution, StandardNormal};
 
 /// `s' = s + a + σ·ε` (obs and action of the same dimension), reward `−scale·|s'|²` plus
-/// `bias[k]` for member `k`.
+/// `bias[k]` for member `k`. With `shared`, it implements `step_particles` (one evaluation per
+/// input row, sampled once per particle).
 pub struct Linear {
     pub dim: usize,
     pub members: usize,
     pub noise: f32,
     pub scale: f32,
     pub bias: Vec<f32>,
+    pub shared: bool,
 }
 
 impl Linear {
@@ -24,7 +26,29 @@ impl Linear {
             noise,
             scale,
             bias: vec![0.0; members],
+            shared: false,
         }
+    }
+
+    fn sample(
+        &self,
+        s: &[f32],
+        a: &[f32],
+        member: usize,
+        rng: &mut dyn RngCore,
+        n: &mut [f32],
+    ) -> f32 {
+        let mut r = 0.0;
+        for ((nj, sj), aj) in n.iter_mut().zip(s).zip(a) {
+            let eps: f32 = if self.noise > 0.0 {
+                StandardNormal.sample(&mut *rng)
+            } else {
+                0.0
+            };
+            *nj = sj + aj + self.noise * eps;
+            r += *nj * *nj;
+        }
+        -self.scale * r + self.bias[member]
     }
 }
 
@@ -57,19 +81,33 @@ impl Dynamics for Linear {
             .zip(actions.chunks_exact(d))
             .enumerate()
         {
-            let mut r = 0.0;
-            for ((nj, sj), aj) in n.iter_mut().zip(s).zip(a) {
-                let eps: f32 = if self.noise > 0.0 {
-                    StandardNormal.sample(&mut *rng)
-                } else {
-                    0.0
-                };
-                *nj = sj + aj + self.noise * eps;
-                r += *nj * *nj;
-            }
-            reward[i] = -self.scale * r + self.bias[i / rows];
+            reward[i] = self.sample(s, a, i / rows, rng, n);
         }
         Ok(())
+    }
+    fn step_particles(
+        &mut self,
+        obs: &[f32],
+        actions: &[f32],
+        rows: usize,
+        particles: usize,
+        rng: &mut dyn RngCore,
+        next_obs: &mut [f32],
+        reward: &mut [f32],
+    ) -> loop_rl::Result<bool> {
+        if !self.shared {
+            return Ok(false);
+        }
+        let d = self.dim;
+        assert_eq!(obs.len(), self.members * rows * d);
+        assert_eq!(next_obs.len(), self.members * rows * particles * d);
+        for (i, (s, a)) in obs.chunks_exact(d).zip(actions.chunks_exact(d)).enumerate() {
+            for q in 0..particles {
+                let r = i * particles + q;
+                reward[r] = self.sample(s, a, i / rows, rng, &mut next_obs[r * d..(r + 1) * d]);
+            }
+        }
+        Ok(true)
     }
 }
 
