@@ -7,7 +7,7 @@ Per call: shift the warm start; roll the deterministic actor through the model (
 row and step); per iteration sample truncated Gaussians with the PETS variance bound, score every
 candidate in every elite x particle (standardised inputs, one batched matmul per layer, the
 double-softplus log-variance bounds, mean + exp(logvar / 2) eps, s + ds), terminal twin-Q on all
-rows (Q1 used), average, exp((R - max R) / eta) weights, mean / variance update with momentum; draw
+rows (Q1 only), average, exp((R - max R) / eta) weights, mean / variance update with momentum; draw
 the executed candidate. Prints one JSON object like `loop-rl bench plan --json`.
 
 As in loop-rl, the first model step is evaluated once per (member, candidate) and sampled P times
@@ -72,6 +72,9 @@ def main():
     d = o + a
     mw, mb = ensemble(K, [d, 200, 200, 200, 200, 2 * (o + 1)], gen)
     qw, qb = ensemble(2, [d, 256, 256, 1], gen)
+    # terminal_q = q1: only the first critic is evaluated
+    q1w = [w[0] for w in qw]
+    q1b = [b[0] for b in qb]
     aw, ab = ensemble(1, [o, 256, 256, 2 * a], gen)
     aw = [w[0] for w in aw]
     ab = [b[0, 0] for b in ab]
@@ -140,8 +143,8 @@ def main():
                     s, r = model_step(s, rows[:, :, t])
                 ret = ret + disc * r
                 disc *= gamma
-            q = forward(qw, qb, torch.cat([s, rows[:, :, H - 1]], -1).reshape(-1, d), F.relu)
-            ret = ret + disc * q[0, :, 0].reshape(K, N * P)
+            q = forward(q1w, q1b, torch.cat([s, rows[:, :, H - 1]], -1).reshape(-1, d), F.relu)
+            ret = ret + disc * q[:, 0].reshape(K, N * P)
             score = ret.reshape(K, N, P).mean(-1).mean(0)
             w = torch.softmax((score - score.max()) / eta, 0)
             new_mean = (w[:, None, None] * cand).sum(0)

@@ -212,7 +212,8 @@ fn flops_per_call(cfg: &PlannerConfig, k: usize, o: usize, a: usize, hidden: &[u
     } else {
         0.0
     };
-    let iter = model_rows * mlp(&model) + rows * 2.0 * mlp(&critic);
+    // terminal_q = q1 (the default): only the first critic runs.
+    let iter = model_rows * mlp(&model) + rows * mlp(&critic);
     let propose = (n_act * h) as f64 * mlp(&actor) + (k * n_act * (h - 1)) as f64 * mlp(&model);
     cfg.iterations as f64 * iter + propose
 }

@@ -5,7 +5,9 @@
 use super::{Actor, Value};
 use crate::config::TerminalQ;
 use crate::error::{Error, Result};
-use loop_nn::{InferenceWorkspace, TanhGaussian, TwinQ};
+use candle_core::{Layout, Storage, StorageRef};
+use loop_nn::kernels::{Dims, linear_fwd};
+use loop_nn::{EnsembleMlp, InferenceWorkspace, TanhGaussian, TwinQ};
 
 fn nn(e: loop_nn::Error) -> Error {
     Error::Input(format!("planner networks: {e}"))
@@ -23,6 +25,8 @@ pub struct CriticWorkspace {
     x: Vec<f32>,
     out: Vec<f32>,
     infer: InferenceWorkspace,
+    /// Ping-pong hidden activations of the Q1-only path.
+    h: [Vec<f32>; 2],
 }
 
 /// The twin critics as the terminal value: Q1, min(Q1, Q2) or their mean.
@@ -55,13 +59,18 @@ impl Value for CriticValue<'_> {
         let ws = &mut *self.ws;
         grow(&mut ws.x, rows * d);
         grow(&mut ws.out, 2 * rows);
-        for ((x, s), u) in ws.x[..rows * d]
+        let x = &mut ws.x[..rows * d];
+        for ((x, s), u) in x
             .chunks_exact_mut(d)
             .zip(obs.chunks_exact(o))
             .zip(actions.chunks_exact(a))
         {
             x[..o].copy_from_slice(s);
             x[o..].copy_from_slice(u);
+        }
+        if which == TerminalQ::Q1 {
+            // Only the first critic: half the work of evaluating both.
+            return first_member_forward(net, &ws.x[..rows * d], rows, &mut ws.h, out);
         }
         net.infer(
             &ws.x[..rows * d],
@@ -130,5 +139,85 @@ impl Actor for DeterministicActor<'_> {
             }
         }
         Ok(())
+    }
+}
+
+/// The most layers [`first_member_forward`] reads in place.
+const MAX_LAYERS: usize = 16;
+
+/// Member 0 of `net` on shared rows `x` `[rows, in]` → `out` `[rows]` (a one-output network),
+/// with the fused kernels reading that member's weights in place: no copy, no allocation once
+/// `h` has grown.
+fn first_member_forward(
+    net: &EnsembleMlp,
+    x: &[f32],
+    rows: usize,
+    h: &mut [Vec<f32>; 2],
+    out: &mut [f32],
+) -> Result<()> {
+    let layers = net.num_layers();
+    let widths = net.widths();
+    if layers > MAX_LAYERS || widths[layers] != 1 {
+        return Err(Error::Input(format!(
+            "critic: the Q1 path takes up to {MAX_LAYERS} layers and one output, got widths {widths:?}"
+        )));
+    }
+    let hidden = widths[1..layers].iter().copied().max().unwrap_or(0);
+    for v in h.iter_mut() {
+        grow(v, rows * hidden);
+    }
+    // Read locks on every weight and bias for the whole forward (no allocation: fixed arrays).
+    let guards_w: [Option<(StorageRef<'_>, &Layout)>; MAX_LAYERS] =
+        std::array::from_fn(|i| (i < layers).then(|| net.weights()[i].storage_and_layout()));
+    let guards_b: [Option<(StorageRef<'_>, &Layout)>; MAX_LAYERS] =
+        std::array::from_fn(|i| (i < layers).then(|| net.biases()[i].storage_and_layout()));
+    let [h0, h1] = h;
+    let (mut src, mut dst): (&mut Vec<f32>, &mut Vec<f32>) = (h0, h1);
+    for i in 0..layers {
+        let (k, m) = (widths[i], widths[i + 1]);
+        let w = member0(guards_w[i].as_ref(), k * m)?;
+        let b = member0(guards_b[i].as_ref(), m)?;
+        let d = Dims {
+            e: 1,
+            n: rows,
+            k,
+            m,
+            shared: true,
+        };
+        let input: &[f32] = if i == 0 { x } else { &src[..rows * k] };
+        if i + 1 == layers {
+            linear_fwd(d, net.activation(i), input, w, b, out, None);
+        } else {
+            linear_fwd(
+                d,
+                net.activation(i),
+                input,
+                w,
+                b,
+                &mut dst[..rows * m],
+                None,
+            );
+            std::mem::swap(&mut src, &mut dst);
+        }
+    }
+    Ok(())
+}
+
+/// The first `len` floats of a contiguous f32 CPU variable (member 0 of `[E, ...]`).
+fn member0<'g>(guard: Option<&'g (StorageRef<'_>, &Layout)>, len: usize) -> Result<&'g [f32]> {
+    let bad = |what: &str| Error::Input(format!("critic: Q1 path needs {what}"));
+    let (guard, layout) = guard.ok_or_else(|| bad("a storage guard"))?;
+    let (start, end) = layout
+        .contiguous_offsets()
+        .ok_or_else(|| bad("contiguous weights"))?;
+    match &**guard {
+        Storage::Cpu(cpu) => {
+            let all = cpu.as_slice::<f32>().map_err(|_| bad("f32 weights"))?;
+            if end - start < len {
+                return Err(bad("a weight of the expected size"));
+            }
+            Ok(&all[start..start + len])
+        }
+        _ => Err(bad("CPU weights")),
     }
 }

@@ -1,0 +1,55 @@
+#!/usr/bin/env bash
+# `loop-rl bench plan` (ARC, Table 3 settings, random networks) and the same planner arithmetic in
+# PyTorch (scripts/bench_torch_plan.py), back to back in each round; prints both and the ratio.
+#
+#   scripts/bench_plan.sh [ROUNDS] [OBS,ACT]      (default 3 rounds, 17,6 = HalfCheetah)
+#
+# PyTorch is not a project dependency: install it outside the repository and set
+# TORCH_PYTHONPATH (default /work/torch-py). Without torch only our side is printed. Both sides
+# run with $THREADS threads (default 2) and the same glibc malloc settings as scripts/bench_nn.sh;
+# PyTorch's OpenMP threads wait passively (OMP_WAIT_POLICY=PASSIVE), the stronger baseline on a
+# busy machine. The machine is shared: compare the ratio within a round and its spread across
+# rounds, not absolute numbers across runs.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+ROUNDS=${1:-3}
+DIMS=${2:-17,6}
+TARGET=${CARGO_TARGET_DIR:-target}
+TORCH_PYTHONPATH=${TORCH_PYTHONPATH:-/work/torch-py}
+THREADS=${THREADS:-2}
+export RAYON_NUM_THREADS=$THREADS
+export GLIBC_TUNABLES=${BENCH_GLIBC_TUNABLES-glibc.malloc.mmap_threshold=268435456:glibc.malloc.trim_threshold=536870912}
+
+cargo build --release -p loop-rl --bin loop-rl >/dev/null 2>&1 || cargo build --release -p loop-rl --bin loop-rl
+BIN="$TARGET/release/loop-rl"
+have_torch=0
+if PYTHONPATH=$TORCH_PYTHONPATH python3 -c "import torch" 2>/dev/null; then have_torch=1; fi
+
+OUT=$(mktemp -d)
+trap 'rm -rf "$OUT"' EXIT
+for r in $(seq 1 "$ROUNDS"); do
+  "$BIN" bench plan --env-dims "$DIMS" --json >"$OUT/ours.$r.json"
+  if [ "$have_torch" = 1 ]; then
+    (cd "$OUT" && OMP_WAIT_POLICY=${TORCH_OMP_WAIT_POLICY-PASSIVE} PYTHONPATH=$TORCH_PYTHONPATH \
+      python3 "$OLDPWD/scripts/bench_torch_plan.py" --env-dims "$DIMS" --threads "$THREADS" \
+      2>/dev/null >"$OUT/torch.$r.json")
+  fi
+done
+
+python3 - "$OUT" "$ROUNDS" "$have_torch" <<'PY'
+import json, os, statistics, sys
+out, rounds, have_torch = sys.argv[1], int(sys.argv[2]), sys.argv[3] == "1"
+ratios = []
+print(f"{'round':>5} {'ours hz':>8} {'ours ms':>8} {'GFLOP/s':>8} {'torch hz':>9} {'torch ms':>9} {'ours/torch time':>16}")
+for r in range(1, rounds + 1):
+    o = json.load(open(os.path.join(out, f"ours.{r}.json")))
+    line = f"{r:>5} {o['hz']:>8.2f} {o['ms_per_call']:>8.1f} {o['gflops']:>8.1f}"
+    if have_torch:
+        t = json.load(open(os.path.join(out, f"torch.{r}.json")))
+        ratio = o["ms_per_call"] / t["ms_per_call"]
+        ratios.append(ratio)
+        line += f" {t['hz']:>9.2f} {t['ms_per_call']:>9.1f} {ratio:>16.2f}"
+    print(line)
+if ratios:
+    print(f"ours/torch time: median {statistics.median(ratios):.2f} (min {min(ratios):.2f}, max {max(ratios):.2f}) over {len(ratios)} rounds")
+PY
