@@ -130,10 +130,6 @@ pub struct SacConfig {
     pub start_steps: usize,
     /// Gradient steps per environment step.
     pub updates_per_step: f64,
-    /// Lower clamp of the actor's log-std.
-    pub log_std_min: f64,
-    /// Upper clamp of the actor's log-std.
-    pub log_std_max: f64,
 }
 
 impl Default for SacConfig {
@@ -153,8 +149,6 @@ impl Default for SacConfig {
             target_entropy_scale: 1.0,
             start_steps: 1_000,
             updates_per_step: 1.0,
-            log_std_min: -20.0,
-            log_std_max: 2.0,
         }
     }
 }
@@ -728,9 +722,6 @@ impl Config {
                 return bad(format!("{key} = {v} must be a non-negative number"));
             }
         }
-        if self.sac.log_std_min >= self.sac.log_std_max {
-            return bad("sac.log_std_min must be below sac.log_std_max".into());
-        }
         if self.sac.actor_hidden.contains(&0)
             || self.sac.critic_hidden.contains(&0)
             || self.model.hidden.contains(&0)
@@ -788,7 +779,11 @@ mod tests {
             (s.gamma, s.tau, s.buffer_size, s.start_steps),
             (0.99, 0.005, 1_000_000, 1000)
         );
-        assert_eq!((s.log_std_min, s.log_std_max), (-20.0, 2.0));
+        // The actor's log-std clamp [−20, 2] is loop-nn's (loop_nn::actor::LOG_STD_MIN/MAX).
+        assert_eq!(
+            (loop_nn::actor::LOG_STD_MIN, loop_nn::actor::LOG_STD_MAX),
+            (-20.0, 2.0)
+        );
         // Spec §2.7 (safeLOOP).
         assert_eq!((c.safe.cost_threshold, c.safe.min_safe), (0.2, 10));
     }

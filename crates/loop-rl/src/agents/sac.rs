@@ -280,7 +280,7 @@ impl Agent for SacAgent {
         for (j, a) in action.iter_mut().enumerate() {
             let mean = self.actor_out[j];
             let log_std = self.actor_out[a_dim + j]
-                .clamp(self.cfg.log_std_min as f32, self.cfg.log_std_max as f32);
+                .clamp(loop_nn::actor::LOG_STD_MIN, loop_nn::actor::LOG_STD_MAX);
             let eps: f32 = StandardNormal.sample(&mut self.state.act_rng);
             *a = self.scale((mean + log_std.exp() * eps).tanh(), j);
         }
