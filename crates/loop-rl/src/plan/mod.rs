@@ -264,6 +264,12 @@ impl Planner {
 
     /// Plans from `obs` and returns the action to execute. `explore`: training (the
     /// `train_action` rule) rather than evaluation (the first action of the mean).
+    ///
+    /// ARC and MPPI with `train_action = sample` execute the first action of one candidate drawn
+    /// with probability w and keep that candidate as the next warm start; CEM always executes the
+    /// mean. The rows are spread over `dynamics.members()` members: which members those are (the
+    /// elites with `elites_only`) is the [`Dynamics`] implementation's choice. `actor` is only
+    /// called by ARC with ⌊β·N⌋ > 0 (pass [`NoActor`] otherwise).
     #[allow(clippy::too_many_arguments)]
     pub fn act<D: Dynamics + ?Sized, V: Value + ?Sized, A: Actor + ?Sized, R: Rng + ?Sized>(
         &mut self,
