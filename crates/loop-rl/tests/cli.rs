@@ -1,7 +1,11 @@
 //! The `loop-rl` binary end to end: env list, rollout against Gymnasium's reference data, training
 //! runs and their determinism, and every bad-input path (one-line errors, no panics).
 
+mod common;
+
 use std::path::{Path, PathBuf};
+
+use common::seeded_metrics;
 use std::process::{Command, Output};
 
 use ndarray::{Array1, Array2, array};
@@ -247,22 +251,6 @@ fn train_writes_a_complete_run_directory() {
     assert_eq!(parsed.env.id, "Pendulum-v1");
     // Results are never overwritten.
     assert_user_error(&train(&dir, &["--steps", "10"]), "already holds a run");
-}
-
-/// The metrics file without its wall-clock columns.
-fn seeded_metrics(dir: &Path) -> Vec<String> {
-    let csv = std::fs::read_to_string(dir.join("metrics.csv")).unwrap();
-    let mut lines = csv.lines();
-    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let keep: Vec<usize> = (0..header.len())
-        .filter(|i| !["wall_s", "env_steps_per_s"].contains(&header[*i]))
-        .collect();
-    lines
-        .map(|l| {
-            let cells: Vec<&str> = l.split(',').collect();
-            keep.iter().map(|i| cells[*i]).collect::<Vec<_>>().join(",")
-        })
-        .collect()
 }
 
 #[test]
