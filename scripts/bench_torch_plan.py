@@ -1,8 +1,9 @@
 #!/usr/bin/env python3
 """PyTorch side of `loop-rl bench plan`: the same ARC arithmetic, eager, on CPU.
 
-Table 3 settings (H 3, N 100 of which floor(0.05 N) = 5 from the actor, P 4, 5 iterations), 5
-elite members of 4x200 SiLU (17 + 6 -> 2 (17 + 1)), 256x256 actor and twin critic, random weights.
+Table 3 settings (H 3, N 100 Gaussian candidates plus floor(0.05 N) = 5 from the actor, P 4,
+5 iterations), 5 elite members of 4x200 SiLU (17 + 6 -> 2 (17 + 1)), 256x256 actor and twin
+critic, random weights.
 Per call: shift the warm start; roll the deterministic actor through the model (a random elite per
 row and step); per iteration sample truncated Gaussians with the PETS variance bound, score every
 candidate in every elite x particle (standardised inputs, one batched matmul per layer, the
@@ -67,8 +68,10 @@ def main():
 
     H, N, P, iters, beta, eta, alpha, gamma = 3, 100, 4, 5, 0.05, 1.0, 0.1, 0.99
     K = 5
+    # spec §2.4 step 3 (and the authors' ARC): N Gaussian sequences plus floor(beta*N) actor ones
     n_act = int(math.floor(beta * N))
-    n_gauss = N - n_act
+    n_gauss = N
+    C = n_gauss + n_act
     d = o + a
     mw, mb = ensemble(K, [d, 200, 200, 200, 200, 2 * (o + 1)], gen)
     qw, qb = ensemble(2, [d, 256, 256, 1], gen)
@@ -122,30 +125,30 @@ def main():
                 pick = torch.randint(0, K, (n_act,))
                 s = nxt[pick, torch.arange(n_act)]
         actor_seq = torch.stack(acts, 1)  # [n_act, H, a]
-        s0 = obs.expand(K, N * P, o)
+        s0 = obs.expand(K, C * P, o)
         for _ in range(iters):
             bound = torch.minimum((mean - low) / 2, (high - mean) / 2).clamp_min(0)
             std = torch.minimum(var, bound**2).sqrt()
             z = torch.empty(n_gauss, H, a)
             torch.nn.init.trunc_normal_(z, a=-2.0, b=2.0)
             gauss = (mean + std * z).clamp(low, high)
-            cand = torch.cat([actor_seq, gauss], 0)  # [N, H, a]
-            rows = cand.repeat_interleave(P, 0).unsqueeze(0).expand(K, N * P, H, a)
+            cand = torch.cat([actor_seq, gauss], 0)  # [C, H, a]
+            rows = cand.repeat_interleave(P, 0).unsqueeze(0).expand(K, C * P, H, a)
             s = s0
-            ret = torch.zeros(K, N * P)
+            ret = torch.zeros(K, C * P)
             disc = 1.0
             for t in range(H - 1):
                 if t == 0 and not args.naive:
                     # all particles of a candidate share (s0, a_1): one forward per candidate
-                    first = cand[:, 0].unsqueeze(0).expand(K, N, a)
-                    s, r = model_step(obs.expand(K, N, o), first, P)
+                    first = cand[:, 0].unsqueeze(0).expand(K, C, a)
+                    s, r = model_step(obs.expand(K, C, o), first, P)
                 else:
                     s, r = model_step(s, rows[:, :, t])
                 ret = ret + disc * r
                 disc *= gamma
             q = forward(q1w, q1b, torch.cat([s, rows[:, :, H - 1]], -1).reshape(-1, d), F.relu)
-            ret = ret + disc * q[:, 0].reshape(K, N * P)
-            score = ret.reshape(K, N, P).mean(-1).mean(0)
+            ret = ret + disc * q[:, 0].reshape(K, C * P)
+            score = ret.reshape(K, C, P).mean(-1).mean(0)
             w = torch.softmax((score - score.max()) / eta, 0)
             new_mean = (w[:, None, None] * cand).sum(0)
             new_var = (w[:, None, None] * (cand - new_mean) ** 2).sum(0)

@@ -122,6 +122,7 @@ fn a_terminal_value_that_prefers_one_action_wins() {
 fn actor_fraction_one_yields_only_actor_sequences() {
     let c = PlannerConfig {
         actor_fraction: 1.0,
+        population_includes_actor: true,
         ..PlannerConfig::default()
     };
     let mut planner = Planner::new(&c, 0.99, 2, &LOW, &HIGH).unwrap();
@@ -293,6 +294,45 @@ fn discount_off_sums_plainly() {
             )
             .unwrap();
         assert!((out[0] as f32 - want).abs() < 1e-5, "γ {gamma}: {}", out[0]);
+    }
+}
+
+#[test]
+fn without_terminal_value_all_h_rewards_count() {
+    // Reward 1 per step, terminal value 10: with the value H − 1 rewards + γ^{H−1}·10, without
+    // it H rewards and no value (PETS); the shared first step (P = 2) scores the same.
+    let gamma = 0.5f32;
+    for shared in [false, true] {
+        let mut dynamics = Linear::new(2, 1, 0.0, 0.0);
+        dynamics.bias = vec![1.0];
+        dynamics.shared = shared;
+        let mut scorer = Scorer::new(2, 2, 3, 2);
+        let cand = [0.0f32; 6];
+        let mut out = [0.0f64; 1];
+        let mut rng = Pcg64::seed_from_u64(0);
+        for (with_value, want) in [(true, 1.0 + 0.5 + 0.25 * 10.0), (false, 1.0 + 0.5 + 0.25)] {
+            scorer.set_terminal_value(with_value);
+            scorer
+                .score(
+                    &[0.0, 0.0],
+                    &cand,
+                    1,
+                    &mut dynamics,
+                    &mut Constant(10.0),
+                    TerminalQ::Q1,
+                    &NeverTerminal,
+                    gamma,
+                    0.0,
+                    &mut rng,
+                    &mut out,
+                )
+                .unwrap();
+            assert!(
+                (out[0] as f32 - want).abs() < 1e-5,
+                "value {with_value}, shared {shared}: {}",
+                out[0]
+            );
+        }
     }
 }
 

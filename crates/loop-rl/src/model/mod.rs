@@ -6,13 +6,16 @@
 //!   ([`DynamicsModel::step`], [`DynamicsModel::step_mean`]).
 //! - [`DynamicsModel::fit`] (in `trainer.rs`): the whole buffer, a fresh random hold-out, a shuffle
 //!   per member, early stopping on the hold-out MSE, warm start, restore-best, elites.
+//! - [`ModelDynamics`] (in `planning.rs`): the model as the planner's `plan::Dynamics`.
 //! - [`cli`]: `loop-rl model fit` and `loop-rl model eval`.
 
 pub mod cli;
 pub mod ensemble;
+pub mod planning;
 pub mod trainer;
 
 pub use ensemble::{DynamicsModel, Members, Normaliser, PredictWorkspace};
+pub use planning::ModelDynamics;
 pub use trainer::{FitReport, Transitions};
 
 use crate::error::Error;

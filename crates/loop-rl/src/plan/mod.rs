@@ -183,10 +183,15 @@ impl Planner {
         if cfg.temperature.is_nan() || cfg.temperature <= 0.0 {
             return bad(format!("temperature must be > 0, got {}", cfg.temperature));
         }
-        let n_cand = cfg.population;
+        let n = cfg.population;
         let n_actor = match cfg.kind {
-            PlannerKind::Arc => ((cfg.actor_fraction * n_cand as f64).floor() as usize).min(n_cand),
+            PlannerKind::Arc => ((cfg.actor_fraction * n as f64).floor() as usize).min(n),
             PlannerKind::Cem | PlannerKind::Mppi => 0,
+        };
+        let n_cand = if cfg.population_includes_actor {
+            n
+        } else {
+            n + n_actor
         };
         if cfg.kind == PlannerKind::Cem && !(1..=n_cand).contains(&cfg.cem_elites) {
             return bad(format!(
@@ -231,7 +236,8 @@ impl Planner {
         &self.cfg
     }
 
-    /// Candidates per iteration (N) and how many of them come from the actor (⌊β·N⌋).
+    /// Candidates per iteration (N + ⌊β·N⌋, or N with `population_includes_actor`) and how many
+    /// of them come from the actor (⌊β·N⌋).
     pub fn candidates(&self) -> (usize, usize) {
         (self.n_cand, self.n_actor)
     }
@@ -247,6 +253,25 @@ impl Planner {
     /// The warm start `[H, A]` the next call will shift (the last solution).
     pub fn solution(&self) -> &[f32] {
         &self.solution
+    }
+
+    /// Restores a warm start saved from [`Planner::solution`] (checkpoints).
+    pub fn set_solution(&mut self, solution: &[f32]) -> Result<()> {
+        if solution.len() != self.solution.len() || solution.iter().any(|v| !v.is_finite()) {
+            return Err(Error::Input(format!(
+                "planner warm start: expected {} finite values (H x A), got {}",
+                self.solution.len(),
+                solution.len()
+            )));
+        }
+        self.solution.copy_from_slice(solution);
+        Ok(())
+    }
+
+    /// With `false`, candidates are scored by H imagined rewards and no terminal value (PETS:
+    /// pass [`ZeroValue`]); the default is the terminal value after H − 1 rewards.
+    pub fn set_terminal_value(&mut self, on: bool) {
+        self.scorer.set_terminal_value(on);
     }
 
     /// What the last call found.
@@ -503,7 +528,19 @@ mod tests {
     #[test]
     fn actor_candidates_are_floor_beta_n() {
         let p = planner(ShiftFill::Repeat);
-        assert_eq!(p.candidates(), (100, 5));
+        assert_eq!(p.candidates(), (105, 5));
+        let mixture = Planner::new(
+            &PlannerConfig {
+                population_includes_actor: true,
+                ..PlannerConfig::default()
+            },
+            0.99,
+            3,
+            &[-1.0],
+            &[1.0],
+        )
+        .unwrap();
+        assert_eq!(mixture.candidates(), (100, 5));
         let cem = Planner::new(
             &PlannerConfig {
                 kind: PlannerKind::Cem,

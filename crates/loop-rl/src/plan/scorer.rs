@@ -7,6 +7,9 @@
 //! (`alive = false`). Finally `R += alive · γ^{H−1} · Q(s_H, a_H)`. The score of a candidate is
 //! the mean of R over members × particles, minus `β_pess` × the variance across members of the
 //! per-member mean return.
+//!
+//! Without a terminal value ([`Scorer::set_terminal_value`] false: PETS-style MPC) the rollout
+//! runs all H transitions and scores `Σ_{t=1}^{H} γ^{t−1} r̂(s_t, a_t)`.
 
 use super::{Dynamics, Value};
 use crate::config::TerminalQ;
@@ -21,6 +24,8 @@ pub struct Scorer {
     act_dim: usize,
     horizon: usize,
     particles: usize,
+    /// false: no terminal value, H rewards instead (see the module docs).
+    no_terminal_value: bool,
     obs: Vec<f32>,
     next: Vec<f32>,
     act: Vec<f32>,
@@ -40,6 +45,11 @@ impl Scorer {
             particles,
             ..Self::default()
         }
+    }
+
+    /// With `false`, candidates are scored by H imagined rewards and no terminal value.
+    pub fn set_terminal_value(&mut self, on: bool) {
+        self.no_terminal_value = !on;
     }
 
     /// Grows the buffers for `members` × `candidates` × particles rows (no-op when large enough).
@@ -102,7 +112,10 @@ impl Scorer {
         alive.fill(true);
         // The first step: every particle of a candidate has the same input (s0, a_1).
         let mut shared = false;
-        if h > 1 && p > 1 {
+        let with_value = !self.no_terminal_value;
+        // Model steps: H − 1 before the terminal value, H without it.
+        let transitions = if with_value { h - 1 } else { h };
+        if transitions > 0 && p > 1 {
             let (kc_obs, kc_act) = (
                 &mut obs[..k * candidates * o],
                 &mut act[..k * candidates * a],
@@ -124,7 +137,7 @@ impl Scorer {
         let mut disc = 1.0f32;
         for t in 0..h {
             fill_actions(act, cand, t, h, a, candidates, p, k);
-            if t + 1 == h {
+            if t + 1 == h && with_value {
                 break;
             }
             if !(t == 0 && shared) {
@@ -142,11 +155,13 @@ impl Scorer {
             std::mem::swap(&mut obs, &mut next);
             disc *= gamma;
         }
-        let q = &mut self.q[..rows];
-        value.q(obs, act, rows, which, q)?;
-        for ((r, &qv), &al) in ret.iter_mut().zip(q.iter()).zip(alive.iter()) {
-            if al {
-                *r += disc * qv;
+        if with_value {
+            let q = &mut self.q[..rows];
+            value.q(obs, act, rows, which, q)?;
+            for ((r, &qv), &al) in ret.iter_mut().zip(q.iter()).zip(alive.iter()) {
+                if al {
+                    *r += disc * qv;
+                }
             }
         }
         reduce(ret, k, candidates, p, beta_pess, &mut out[..candidates]);
