@@ -46,7 +46,9 @@ pub struct Config {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RunConfig {
-    /// Algorithm: `sac`, or `random` (a uniform-random policy through the same loop and evaluation).
+    /// Algorithm: `loop-sac` (Algorithm 1: ARC acts, SAC learns the value), `sac`, `sac-evalloop`
+    /// (SAC trains alone, ARC only evaluates), `pets` (CEM over H model rewards, no value), or
+    /// `random` (a uniform-random policy through the same loop and evaluation).
     pub algo: String,
     /// Master seed; every random stream (env, buffer, planner, init) is derived from it.
     pub seed: u64,
@@ -275,8 +277,13 @@ pub struct PlannerConfig {
     pub particles: usize,
     /// Iterations of importance sampling per environment step.
     pub iterations: usize,
-    /// β in Algorithm 3: share of candidates drawn from the actor.
+    /// β in Algorithm 3: ⌊β·N⌋ candidates are drawn from the actor.
     pub actor_fraction: f64,
+    /// false (spec §2.4 step 3, the authors' code): N Gaussian candidates plus the ⌊β·N⌋ actor
+    /// ones. true: N candidates in all, ⌊β·N⌋ of them from the actor (the mixture prior
+    /// β·π + (1−β)·N(μ, σ) taken literally; β = 1 leaves only actor candidates, as offline ARC
+    /// wants).
+    pub population_includes_actor: bool,
     /// η, the temperature of the weights exp((R − max R)/η).
     pub temperature: f64,
     /// α: weight of the previous iterate's variance.
@@ -310,6 +317,7 @@ impl Default for PlannerConfig {
             particles: 4,
             iterations: 5,
             actor_fraction: 0.05,
+            population_includes_actor: false,
             temperature: 1.0,
             momentum: 0.1,
             mean_momentum: 0.0,
@@ -348,7 +356,7 @@ impl Default for SafeConfig {
 }
 
 /// The algorithms `run.algo` accepts.
-pub const ALGOS: &[&str] = &["random", "sac"];
+pub const ALGOS: &[&str] = &["random", "sac", "loop-sac", "sac-evalloop", "pets"];
 
 /// Named partial configs: (name, what it is, TOML).
 pub const PRESETS: &[(&str, &str, &str)] = &[

@@ -278,7 +278,7 @@ fn cmd_train(args: TrainArgs) -> anyhow::Result<()> {
             let config = resolve(&args.config, &flags)?;
             // Build the task and the agent first: bad input fails before anything is written.
             let env = build_env(&config)?;
-            agents::build(&config, env.spec())?;
+            agents::build(&config, env.as_ref())?;
             let out = args
                 .out
                 .clone()
@@ -288,8 +288,10 @@ fn cmd_train(args: TrainArgs) -> anyhow::Result<()> {
         }
     };
     set_threads(config.run.threads)?;
-    let spec = build_env(&config)?.spec().clone();
-    let mut agent = agents::build(&config, &spec)?;
+    let env = build_env(&config)?;
+    let spec = env.spec().clone();
+    let mut agent = agents::build(&config, env.as_ref())?;
+    drop(env);
     init_log(&run.log_file())?;
     // First Ctrl-C: stop at the next step boundary and checkpoint; second: exit now.
     ctrlc::set_handler(|| {
@@ -346,7 +348,7 @@ fn cmd_eval(args: EvalArgs) -> anyhow::Result<()> {
     let (checkpoint, state) = checkpoint::latest(&args.run)?;
     set_threads(config.run.threads)?;
     let mut env = build_env(&config)?;
-    let mut agent = agents::build(&config, env.spec())?;
+    let mut agent = agents::build(&config, env.as_ref())?;
     agent.load(&checkpoint, false)?;
     let episodes = args.episodes.unwrap_or(config.run.eval_episodes);
     if episodes == 0 {
@@ -355,7 +357,9 @@ fn cmd_eval(args: EvalArgs) -> anyhow::Result<()> {
     let seed = args
         .seed
         .unwrap_or_else(|| Seeds::new(config.run.seed).seed("eval"));
-    let result = evaluate(env.as_mut(), episodes, seed, |o, a| agent.act_eval(o, a))?;
+    let result = evaluate(env.as_mut(), episodes, seed, |o, new, a| {
+        agent.act_eval(o, new, a)
+    })?;
     println!(
         "{} on {} at step {} ({}): return {:.2} ± {:.2} over {episodes} episodes, mean length {:.1}",
         config.run.algo,

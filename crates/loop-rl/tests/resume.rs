@@ -23,18 +23,18 @@ fn config(env: &str) -> Config {
 fn check_resume_equality(env: &str, stop_at: usize) {
     let tmp = tempfile::tempdir().unwrap();
     let cfg = config(env);
-    let spec = build_env(&cfg).unwrap().spec().clone();
+    let env = build_env(&cfg).unwrap();
     let never = AtomicBool::new(false);
 
     let full = RunDir::create(&tmp.path().join("full"), &cfg, "test").unwrap();
-    let mut agent = agents::build(&cfg, &spec).unwrap();
+    let mut agent = agents::build(&cfg, env.as_ref()).unwrap();
     let s = train_online(&cfg, agent.as_mut(), &full, None, &never).unwrap();
     assert!(!s.interrupted && s.steps == 3000);
 
     let cut = RunDir::create(&tmp.path().join("cut"), &cfg, "test").unwrap();
     let flag = AtomicBool::new(false);
     let mut agent = StopAt {
-        inner: agents::build(&cfg, &spec).unwrap(),
+        inner: agents::build(&cfg, env.as_ref()).unwrap(),
         stop_at,
         flag: &flag,
     };
@@ -55,7 +55,7 @@ fn check_resume_equality(env: &str, stop_at: usize) {
     assert_eq!(dirs, 1);
 
     // A fresh agent, as a new process would build it.
-    let mut agent = agents::build(&cfg, &spec).unwrap();
+    let mut agent = agents::build(&cfg, env.as_ref()).unwrap();
     let resume = Resume {
         checkpoint: ckpt,
         state,

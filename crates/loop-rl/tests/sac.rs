@@ -26,8 +26,8 @@ fn sac_clearly_improves_pendulum() {
     );
     let tmp = tempfile::tempdir().unwrap();
     let run = RunDir::create(&tmp.path().join("sac"), &cfg, "test").unwrap();
-    let spec = build_env(&cfg).unwrap().spec().clone();
-    let mut agent = agents::build(&cfg, &spec).unwrap();
+    let env = build_env(&cfg).unwrap();
+    let mut agent = agents::build(&cfg, env.as_ref()).unwrap();
     let summary = train_online(&cfg, agent.as_mut(), &run, None, &AtomicBool::new(false)).unwrap();
     let rows = common::metrics(&run.path);
     let first = rows[0]["eval_return"];
@@ -56,17 +56,17 @@ fn sac_resume_reproduces_the_uninterrupted_run() {
         "[env]\nid = \"Pendulum-v1\"\n[run]\nalgo = \"sac\"\nseed = 5\nsteps = 700\neval_every = 200\neval_episodes = 1\ncheckpoint_every = 300\n[sac]\nactor_hidden = [32, 32]\ncritic_hidden = [32, 32]\nbatch_size = 32\nstart_steps = 100\n",
     );
     let tmp = tempfile::tempdir().unwrap();
-    let spec = build_env(&cfg).unwrap().spec().clone();
+    let env = build_env(&cfg).unwrap();
     let never = AtomicBool::new(false);
 
     let full = RunDir::create(&tmp.path().join("full"), &cfg, "test").unwrap();
-    let mut agent = agents::build(&cfg, &spec).unwrap();
+    let mut agent = agents::build(&cfg, env.as_ref()).unwrap();
     train_online(&cfg, agent.as_mut(), &full, None, &never).unwrap();
 
     let cut = RunDir::create(&tmp.path().join("cut"), &cfg, "test").unwrap();
     let flag = AtomicBool::new(false);
     let mut agent = common::StopAt {
-        inner: agents::build(&cfg, &spec).unwrap(),
+        inner: agents::build(&cfg, env.as_ref()).unwrap(),
         stop_at: 450,
         flag: &flag,
     };
@@ -79,7 +79,7 @@ fn sac_resume_reproduces_the_uninterrupted_run() {
     assert_eq!(state.step, 450);
     let nobuf = tmp.path().join("nobuf");
     copy_dir(&cut.path, &nobuf);
-    let mut agent = agents::build(&cfg, &spec).unwrap();
+    let mut agent = agents::build(&cfg, env.as_ref()).unwrap();
     let resume = Resume {
         checkpoint: ckpt.clone(),
         state: state.clone(),
@@ -96,7 +96,7 @@ fn sac_resume_reproduces_the_uninterrupted_run() {
     // Without the buffer the run continues from the same checkpoint, as a different run.
     let (ckpt, state) = checkpoint::latest(&nobuf).unwrap();
     let run = RunDir::open(&nobuf).unwrap().0;
-    let mut agent = agents::build(&cfg, &spec).unwrap();
+    let mut agent = agents::build(&cfg, env.as_ref()).unwrap();
     let resume = Resume {
         checkpoint: ckpt,
         state,

@@ -1,9 +1,11 @@
 //! Learners that act in the online loop. Each implements [`Agent`]; the loop in `train::online`
 //! is the same for all of them.
 
+pub mod loop_sac;
 pub mod random;
 pub mod sac;
 
+pub use loop_sac::{LoopMode, LoopSacAgent};
 pub use random::RandomAgent;
 pub use sac::SacAgent;
 
@@ -13,11 +15,23 @@ use crate::config::Config;
 use crate::error::{Error, Result};
 use crate::report::Row;
 use crate::seeding::Seeds;
-use loop_envs::EnvSpec;
+use loop_envs::Env;
 
-/// The agent that `config.run.algo` names, for a task of this spec.
-pub fn build(config: &Config, spec: &EnvSpec) -> Result<Box<dyn Agent>> {
+/// The agent that `config.run.algo` names, for this task (its spec and, for the planners, its
+/// termination function).
+pub fn build(config: &Config, env: &dyn Env) -> Result<Box<dyn Agent>> {
     let seeds = Seeds::new(config.run.seed);
+    let spec = env.spec();
+    let planning = |mode| -> Result<Box<dyn Agent>> {
+        Ok(Box::new(LoopSacAgent::new(
+            config,
+            mode,
+            spec.obs_dim(),
+            &spec.action_space,
+            env.task_fns(),
+            &seeds,
+        )?))
+    };
     match config.run.algo.as_str() {
         "random" => Ok(Box::new(RandomAgent::new(
             &spec.action_space,
@@ -29,6 +43,9 @@ pub fn build(config: &Config, spec: &EnvSpec) -> Result<Box<dyn Agent>> {
             &spec.action_space,
             &seeds,
         )?)),
+        "loop-sac" => planning(LoopMode::LoopSac),
+        "sac-evalloop" => planning(LoopMode::SacEvalLoop),
+        "pets" => planning(LoopMode::Pets),
         other => Err(Error::Input(format!(
             "run.algo `{other}` is not implemented"
         ))),
@@ -54,11 +71,38 @@ pub trait Agent {
     /// The columns this agent adds to `metrics.csv` (after the loop's own).
     fn metric_columns(&self) -> Vec<&'static str>;
 
-    /// The action to execute in the training environment; `step` counts environment steps so far.
-    fn act(&mut self, obs: &[f64], step: usize, action: &mut [f32]) -> Result<()>;
+    /// The action to execute in the training environment; `step` counts environment steps so far,
+    /// `new_episode` says that `obs` is the first observation of an episode.
+    fn act(
+        &mut self,
+        obs: &[f64],
+        step: usize,
+        new_episode: bool,
+        action: &mut [f32],
+    ) -> Result<()>;
 
-    /// The deterministic action for evaluation.
-    fn act_eval(&mut self, obs: &[f64], action: &mut [f32]) -> Result<()>;
+    /// The deterministic action for evaluation (on the loop's separate evaluation environment).
+    fn act_eval(&mut self, obs: &[f64], new_episode: bool, action: &mut [f32]) -> Result<()>;
+
+    /// Other deterministic policies the loop evaluates at each evaluation, by the metrics column
+    /// of their mean return (e.g. LOOP's `eval_actor_return`: the bare actor without planning).
+    fn extra_evaluations(&self) -> Vec<&'static str> {
+        Vec::new()
+    }
+
+    /// The action of extra evaluation `which` (an index into [`Agent::extra_evaluations`]).
+    fn act_eval_extra(
+        &mut self,
+        which: usize,
+        obs: &[f64],
+        new_episode: bool,
+        action: &mut [f32],
+    ) -> Result<()> {
+        let _ = (obs, new_episode, action);
+        Err(Error::Input(format!(
+            "this agent has no extra evaluation {which}"
+        )))
+    }
 
     /// Learns from one transition (store it, update what is due).
     fn observe(&mut self, transition: &Transition<'_>) -> Result<()>;

@@ -39,11 +39,11 @@ impl Agent for RandomAgent {
     fn metric_columns(&self) -> Vec<&'static str> {
         Vec::new()
     }
-    fn act(&mut self, _obs: &[f64], _step: usize, action: &mut [f32]) -> Result<()> {
+    fn act(&mut self, _obs: &[f64], _step: usize, _new: bool, action: &mut [f32]) -> Result<()> {
         self.sample(action);
         Ok(())
     }
-    fn act_eval(&mut self, _obs: &[f64], action: &mut [f32]) -> Result<()> {
+    fn act_eval(&mut self, _obs: &[f64], _new: bool, action: &mut [f32]) -> Result<()> {
         self.sample(action);
         Ok(())
     }

@@ -133,6 +133,13 @@ impl SacAgent {
         })
     }
 
+    /// Stores a transition without learning from it (a planner without a value, e.g. PETS, keeps
+    /// only the buffer).
+    pub fn store(&mut self, t: &Transition<'_>) {
+        self.buffer.push(t);
+        self.state.steps_seen += 1;
+    }
+
     pub fn buffer(&self) -> &ReplayBuffer {
         &self.buffer
     }
@@ -268,7 +275,7 @@ impl Agent for SacAgent {
         vec!["q_loss", "pi_loss", "alpha", "entropy", "q_mean", "updates"]
     }
 
-    fn act(&mut self, obs: &[f64], step: usize, action: &mut [f32]) -> Result<()> {
+    fn act(&mut self, obs: &[f64], step: usize, _new: bool, action: &mut [f32]) -> Result<()> {
         if step < self.cfg.start_steps {
             for (j, a) in action.iter_mut().enumerate() {
                 *a = self.state.act_rng.random_range(self.low[j]..=self.high[j]);
@@ -287,7 +294,7 @@ impl Agent for SacAgent {
         Ok(())
     }
 
-    fn act_eval(&mut self, obs: &[f64], action: &mut [f32]) -> Result<()> {
+    fn act_eval(&mut self, obs: &[f64], _new: bool, action: &mut [f32]) -> Result<()> {
         self.actor_forward(obs)?;
         for (j, a) in action.iter_mut().enumerate() {
             *a = self.scale(self.actor_out[j].tanh(), j);
@@ -296,8 +303,7 @@ impl Agent for SacAgent {
     }
 
     fn observe(&mut self, t: &Transition<'_>) -> Result<()> {
-        self.buffer.push(t);
-        self.state.steps_seen += 1;
+        self.store(t);
         if self.state.steps_seen < self.cfg.start_steps || self.buffer.len() < self.cfg.batch_size {
             return Ok(());
         }

@@ -35,13 +35,13 @@ fn mean(v: &[f64]) -> f64 {
     v.iter().sum::<f64>() / v.len() as f64
 }
 
-/// Runs `episodes` episodes, episode k reset with seed `seed + k`. The environment must end its
-/// episodes (registry tasks carry a time limit).
+/// Runs `episodes` episodes, episode k reset with seed `seed + k`; `policy(obs, new_episode,
+/// action)`. The environment must end its episodes (registry tasks carry a time limit).
 pub fn evaluate(
     env: &mut dyn Env,
     episodes: usize,
     seed: u64,
-    mut policy: impl FnMut(&[f64], &mut [f32]) -> Result<()>,
+    mut policy: impl FnMut(&[f64], bool, &mut [f32]) -> Result<()>,
 ) -> Result<EvalResult> {
     let limit = env.spec().max_episode_steps.ok_or_else(|| {
         Error::Input(format!(
@@ -59,7 +59,7 @@ pub fn evaluate(
         let mut obs = env.reset(Some(seed.wrapping_add(k as u64)));
         let (mut ret, mut cost, mut len) = (0.0, 0.0, 0);
         loop {
-            policy(&obs, &mut action)?;
+            policy(&obs, len == 0, &mut action)?;
             let step = env.step(&action);
             ret += step.reward;
             cost += step.cost;

@@ -27,7 +27,9 @@ pub const LOOP_COLUMNS: [&str; 4] = [
 ];
 
 /// Columns whose values depend on the machine's speed; everything else is a function of the seed.
-pub const WALL_CLOCK_COLUMNS: [&str; 2] = ["wall_s", "env_steps_per_s"];
+/// (`plan_ms`, `sac_ms`, `model_ms`: the planning agents' time per environment step.)
+pub const WALL_CLOCK_COLUMNS: [&str; 5] =
+    ["wall_s", "env_steps_per_s", "plan_ms", "sac_ms", "model_ms"];
 
 /// How a run ended.
 #[derive(Debug, Clone, PartialEq)]
@@ -76,7 +78,14 @@ pub fn train_online(
     let env_id = env.spec().id.clone();
     let act_dim = env.spec().act_dim();
 
+    // Each extra evaluation (e.g. LOOP's bare actor) logs its mean return and its spread.
+    let extra_evals = agent.extra_evaluations();
+    let extra_std: Vec<String> = extra_evals.iter().map(|c| format!("{c}_std")).collect();
     let mut columns: Vec<&str> = LOOP_COLUMNS.to_vec();
+    for (c, s) in extra_evals.iter().zip(&extra_std) {
+        columns.push(c);
+        columns.push(s);
+    }
     columns.extend(agent.metric_columns());
     let tags = [("env", env_id.as_str())];
     let metrics_path = run.path.join("metrics.csv");
@@ -136,7 +145,8 @@ pub fn train_online(
             break;
         }
         let t0 = Instant::now();
-        agent.act(&obs, state.step, &mut action)?;
+        let new_episode = state.episode_actions.is_empty();
+        agent.act(&obs, state.step, new_episode, &mut action)?;
         let out = env.step(&action);
         agent.observe(&Transition {
             obs: &obs,
@@ -169,7 +179,7 @@ pub fn train_online(
                 eval_env.as_mut(),
                 config.run.eval_episodes,
                 eval_seed,
-                |o, a| agent.act_eval(o, a),
+                |o, new, a| agent.act_eval(o, new, a),
             )?;
             let mut row = Row::new();
             row.set("step", step as f64)
@@ -188,6 +198,16 @@ pub fn train_online(
                     "train_episode_return",
                     state.finished_returns.iter().sum::<f64>() / n,
                 );
+            }
+            for (which, (col, std_col)) in extra_evals.iter().zip(&extra_std).enumerate() {
+                let extra = evaluate(
+                    eval_env.as_mut(),
+                    config.run.eval_episodes,
+                    eval_seed,
+                    |o, new, a| agent.act_eval_extra(which, o, new, a),
+                )?;
+                row.set(col, extra.mean_return())
+                    .set(std_col, extra.std_return());
             }
             row.extend(&agent.take_metrics());
             metrics.write(&row).at(&metrics_path)?;

@@ -19,14 +19,32 @@ impl Agent for StopAt<'_> {
     fn metric_columns(&self) -> Vec<&'static str> {
         self.inner.metric_columns()
     }
-    fn act(&mut self, obs: &[f64], step: usize, action: &mut [f32]) -> loop_rl::Result<()> {
+    fn act(
+        &mut self,
+        obs: &[f64],
+        step: usize,
+        new: bool,
+        action: &mut [f32],
+    ) -> loop_rl::Result<()> {
         if step + 1 == self.stop_at {
             self.flag.store(true, Ordering::SeqCst);
         }
-        self.inner.act(obs, step, action)
+        self.inner.act(obs, step, new, action)
     }
-    fn act_eval(&mut self, obs: &[f64], action: &mut [f32]) -> loop_rl::Result<()> {
-        self.inner.act_eval(obs, action)
+    fn act_eval(&mut self, obs: &[f64], new: bool, action: &mut [f32]) -> loop_rl::Result<()> {
+        self.inner.act_eval(obs, new, action)
+    }
+    fn extra_evaluations(&self) -> Vec<&'static str> {
+        self.inner.extra_evaluations()
+    }
+    fn act_eval_extra(
+        &mut self,
+        which: usize,
+        obs: &[f64],
+        new: bool,
+        action: &mut [f32],
+    ) -> loop_rl::Result<()> {
+        self.inner.act_eval_extra(which, obs, new, action)
     }
     fn observe(&mut self, t: &Transition<'_>) -> loop_rl::Result<()> {
         self.inner.observe(t)

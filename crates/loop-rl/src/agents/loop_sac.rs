@@ -1,0 +1,454 @@
+//! LOOP-SAC (Algorithm 1, spec §2.5) and the paper's online comparisons that share its parts:
+//! a SAC learner (the terminal value and the actor prior), the dynamics ensemble retrained every
+//! K_m steps on the whole buffer, and a planner.
+//!
+//! - [`LoopMode::LoopSac`]: ARC acts; SAC learns off-policy from what ARC collected.
+//! - [`LoopMode::SacEvalLoop`]: SAC acts and learns as plain SAC; ARC with its actor and critic
+//!   is only evaluated (appendix D.6).
+//! - [`LoopMode::Pets`]: the PETS-restricted baseline: CEM over H imagined rewards, no terminal
+//!   value and no actor (`planner.kind = arc` is read as CEM here; `mppi` stays MPPI).
+//!
+//! Every evaluation logs the planner's return as `eval_return` and, where an actor learns, the bare
+//! actor's as `eval_actor_return`. The training and the evaluation planner have separate warm
+//! starts and random streams, so evaluating does not change what training does.
+
+use std::path::Path;
+use std::sync::Arc;
+use std::time::Instant;
+
+use loop_envs::{BoxSpace, TaskFns};
+use rand_pcg::Pcg64;
+use serde::{Deserialize, Serialize};
+
+use super::sac::SacAgent;
+use super::{Agent, Transition};
+use crate::config::{Config, PlannerConfig, PlannerKind};
+use crate::error::{Error, Result};
+use crate::model::{DynamicsModel, ModelDynamics, PredictWorkspace, Transitions};
+use crate::plan::{
+    Actor as _, ActorWorkspace, CriticValue, CriticWorkspace, DeterministicActor, NoActor, Planner,
+    ZeroValue,
+};
+use crate::report::Row;
+use crate::seeding::Seeds;
+use crate::train::checkpoint::{read_json, write_json};
+
+/// Which of the planning agents.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LoopMode {
+    /// `loop-sac`: ARC acts, SAC learns the value and the actor prior.
+    LoopSac,
+    /// `sac-evalloop`: SAC acts and learns; ARC only at evaluation.
+    SacEvalLoop,
+    /// `pets`: CEM over H model rewards, no value, no actor.
+    Pets,
+}
+
+impl LoopMode {
+    fn learns_sac(self) -> bool {
+        self != LoopMode::Pets
+    }
+}
+
+/// Sums since the last metrics row.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+struct Stats {
+    steps: usize,
+    plan_s: f64,
+    sac_s: f64,
+    model_s: f64,
+    /// Planned training steps and the summed L2 distance ‖π_mean(s) − a_ARC‖.
+    planned: usize,
+    divergence: f64,
+    plan_best_return: f64,
+    plan_ess: f64,
+}
+
+/// What a checkpoint restores besides the networks.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct LoopState {
+    /// Noise of the training planner (candidates, model samples, the executed draw).
+    plan_rng: Pcg64,
+    /// Noise of the evaluation planner.
+    eval_rng: Pcg64,
+    /// Hold-out draws and shuffles of the model fits.
+    model_rng: Pcg64,
+    /// The training planner's warm start.
+    solution: Vec<f32>,
+    steps_seen: usize,
+    fits: usize,
+    last_holdout_mse: Option<f64>,
+    last_epochs: Option<usize>,
+    stats: Stats,
+}
+
+/// LOOP-SAC, SAC-evalLOOP or PETS (see the module docs).
+pub struct LoopSacAgent {
+    mode: LoopMode,
+    sac: SacAgent,
+    model: DynamicsModel,
+    model_ws: PredictWorkspace,
+    train_every: usize,
+    start_steps: usize,
+    planner: Planner,
+    eval_planner: Planner,
+    elites_only: bool,
+    task: Arc<dyn TaskFns>,
+    low: Vec<f32>,
+    high: Vec<f32>,
+    obs32: Vec<f32>,
+    actor_action: Vec<f32>,
+    critic_ws: CriticWorkspace,
+    actor_ws: ActorWorkspace,
+    state: LoopState,
+}
+
+impl LoopSacAgent {
+    pub fn new(
+        config: &Config,
+        mode: LoopMode,
+        obs_dim: usize,
+        action_space: &BoxSpace,
+        task: Arc<dyn TaskFns>,
+        seeds: &Seeds,
+    ) -> Result<Self> {
+        let sac = SacAgent::new(&config.sac, obs_dim, action_space, seeds)?;
+        let act_dim = action_space.low.len();
+        let model = DynamicsModel::new(&config.model, obs_dim, act_dim, &mut seeds.rng("model"))?;
+        if !config.model.learn_reward {
+            return Err(Error::Input(format!(
+                "{}: planning scores imagined rewards; set model.learn_reward = true",
+                config.run.algo
+            )));
+        }
+        let mut pcfg: PlannerConfig = config.planner.clone();
+        if mode == LoopMode::Pets {
+            if pcfg.kind == PlannerKind::Arc {
+                pcfg.kind = PlannerKind::Cem;
+            }
+            pcfg.actor_fraction = 0.0;
+        }
+        let low: Vec<f32> = action_space.low.iter().map(|v| *v as f32).collect();
+        let high: Vec<f32> = action_space.high.iter().map(|v| *v as f32).collect();
+        let mut planner = Planner::new(&pcfg, config.sac.gamma, obs_dim, &low, &high)?;
+        let mut eval_planner = Planner::new(&pcfg, config.sac.gamma, obs_dim, &low, &high)?;
+        let members = if pcfg.elites_only {
+            config.model.elites
+        } else {
+            config.model.ensemble_size
+        };
+        for p in [&mut planner, &mut eval_planner] {
+            p.set_terminal_value(mode != LoopMode::Pets);
+            p.reserve(members);
+        }
+        let (n_cand, _) = planner.candidates();
+        let rows = n_cand * pcfg.particles;
+        let model_ws = model.workspace(rows);
+        Ok(Self {
+            mode,
+            state: LoopState {
+                plan_rng: seeds.rng("plan"),
+                eval_rng: seeds.rng("eval-plan"),
+                model_rng: seeds.rng("model-fit"),
+                solution: planner.solution().to_vec(),
+                steps_seen: 0,
+                fits: 0,
+                last_holdout_mse: None,
+                last_epochs: None,
+                stats: Stats::default(),
+            },
+            sac,
+            model,
+            model_ws,
+            train_every: config.model.train_every,
+            start_steps: config.sac.start_steps,
+            planner,
+            eval_planner,
+            elites_only: pcfg.elites_only,
+            task,
+            obs32: vec![0.0; obs_dim],
+            actor_action: vec![0.0; act_dim],
+            low,
+            high,
+            critic_ws: CriticWorkspace::default(),
+            actor_ws: ActorWorkspace::default(),
+        })
+    }
+
+    pub fn sac(&self) -> &SacAgent {
+        &self.sac
+    }
+
+    pub fn model(&self) -> &DynamicsModel {
+        &self.model
+    }
+
+    /// Plans from `obs` with the training (`eval = false`) or the evaluation planner.
+    fn plan(&mut self, obs: &[f64], eval: bool, action: &mut [f32]) -> Result<()> {
+        for (d, s) in self.obs32.iter_mut().zip(obs) {
+            *d = *s as f32;
+        }
+        let Self {
+            mode,
+            sac,
+            model,
+            model_ws,
+            planner,
+            eval_planner,
+            task,
+            low,
+            high,
+            critic_ws,
+            actor_ws,
+            state,
+            obs32,
+            elites_only,
+            ..
+        } = self;
+        let (planner, rng) = if eval {
+            (eval_planner, &mut state.eval_rng)
+        } else {
+            (planner, &mut state.plan_rng)
+        };
+        let mut dynamics = ModelDynamics::new(model, *elites_only, model_ws)?;
+        let explore = !eval;
+        let a = if *mode == LoopMode::Pets {
+            planner.act(
+                obs32,
+                explore,
+                &mut dynamics,
+                &mut ZeroValue,
+                &mut NoActor,
+                task.as_ref(),
+                rng,
+            )?
+        } else {
+            planner.act(
+                obs32,
+                explore,
+                &mut dynamics,
+                &mut CriticValue {
+                    net: sac.critics(),
+                    ws: critic_ws,
+                },
+                &mut DeterministicActor {
+                    net: sac.actor(),
+                    low,
+                    high,
+                    ws: actor_ws,
+                },
+                task.as_ref(),
+                rng,
+            )?
+        };
+        action.copy_from_slice(a);
+        Ok(())
+    }
+
+    /// The actor's deterministic action for the observation in `obs32`, into `actor_action`.
+    fn actor_mean(&mut self) -> Result<()> {
+        DeterministicActor {
+            net: self.sac.actor(),
+            low: &self.low,
+            high: &self.high,
+            ws: &mut self.actor_ws,
+        }
+        .act(&self.obs32, 1, &mut self.actor_action)
+    }
+
+    /// One training call of the ensemble on the whole buffer.
+    fn fit_model(&mut self) -> Result<()> {
+        let data = Transitions::from_buffer(self.sac.buffer());
+        let report = self.model.fit(&data, &mut self.state.model_rng)?;
+        self.state.fits += 1;
+        self.state.last_holdout_mse = Some(report.elite_holdout_mse());
+        self.state.last_epochs = Some(report.epochs);
+        Ok(())
+    }
+
+    /// Whether the planner can act: past the random warm-up and with a trained model.
+    fn can_plan(&self, step: usize) -> bool {
+        step >= self.start_steps && self.state.fits > 0
+    }
+}
+
+impl Agent for LoopSacAgent {
+    fn metric_columns(&self) -> Vec<&'static str> {
+        let mut c = if self.mode.learns_sac() {
+            self.sac.metric_columns()
+        } else {
+            Vec::new()
+        };
+        c.extend([
+            "model_holdout_mse",
+            "model_epochs",
+            "model_fits",
+            "plan_ms",
+            "sac_ms",
+            "model_ms",
+        ]);
+        if self.mode != LoopMode::SacEvalLoop {
+            c.extend(["plan_best_return", "plan_ess"]);
+        }
+        if self.mode == LoopMode::LoopSac {
+            c.push("actor_divergence");
+        }
+        c
+    }
+
+    fn extra_evaluations(&self) -> Vec<&'static str> {
+        if self.mode.learns_sac() {
+            vec!["eval_actor_return"]
+        } else {
+            Vec::new()
+        }
+    }
+
+    fn act(
+        &mut self,
+        obs: &[f64],
+        step: usize,
+        new_episode: bool,
+        action: &mut [f32],
+    ) -> Result<()> {
+        if new_episode {
+            self.planner.reset();
+        }
+        if self.mode == LoopMode::SacEvalLoop || !self.can_plan(step) {
+            // SAC's own rule: uniform before start_steps, then the stochastic actor.
+            return self.sac.act(obs, step, new_episode, action);
+        }
+        let t = Instant::now();
+        self.plan(obs, false, action)?;
+        let s = &mut self.state.stats;
+        s.plan_s += t.elapsed().as_secs_f64();
+        let stats = self.planner.stats();
+        s.planned += 1;
+        s.plan_best_return += stats.best_return;
+        s.plan_ess += stats.ess;
+        if self.mode == LoopMode::LoopSac {
+            self.actor_mean()?;
+            let d2: f32 = self
+                .actor_action
+                .iter()
+                .zip(action.iter())
+                .map(|(a, b)| (a - b) * (a - b))
+                .sum();
+            self.state.stats.divergence += d2.sqrt() as f64;
+        }
+        Ok(())
+    }
+
+    fn act_eval(&mut self, obs: &[f64], new_episode: bool, action: &mut [f32]) -> Result<()> {
+        if self.state.fits == 0 {
+            // Nothing to plan with yet: the actor (PETS: uniform, as in its warm-up).
+            return if self.mode.learns_sac() {
+                self.sac.act_eval(obs, new_episode, action)
+            } else {
+                self.sac.act(obs, 0, new_episode, action)
+            };
+        }
+        if new_episode {
+            self.eval_planner.reset();
+        }
+        self.plan(obs, true, action)
+    }
+
+    fn act_eval_extra(
+        &mut self,
+        which: usize,
+        obs: &[f64],
+        new_episode: bool,
+        action: &mut [f32],
+    ) -> Result<()> {
+        if which != 0 || !self.mode.learns_sac() {
+            return Err(Error::Input(format!("no extra evaluation {which}")));
+        }
+        self.sac.act_eval(obs, new_episode, action)
+    }
+
+    fn observe(&mut self, t: &Transition<'_>) -> Result<()> {
+        let start = Instant::now();
+        if self.mode.learns_sac() {
+            self.sac.observe(t)?;
+        } else {
+            self.sac.store(t);
+        }
+        let sac_s = start.elapsed().as_secs_f64();
+        self.state.steps_seen += 1;
+        let mut model_s = 0.0;
+        // The fit needs a non-empty hold-out and training split.
+        let min_rows = (1.0 / self.model.config().holdout_ratio).ceil() as usize + 1;
+        if self.state.steps_seen.is_multiple_of(self.train_every)
+            && self.sac.buffer().len() >= min_rows
+        {
+            let start = Instant::now();
+            self.fit_model()?;
+            model_s = start.elapsed().as_secs_f64();
+        }
+        let s = &mut self.state.stats;
+        s.steps += 1;
+        s.sac_s += sac_s;
+        s.model_s += model_s;
+        Ok(())
+    }
+
+    fn take_metrics(&mut self) -> Row {
+        let s = std::mem::take(&mut self.state.stats);
+        let mut row = if self.mode.learns_sac() {
+            self.sac.take_metrics()
+        } else {
+            Row::new()
+        };
+        row.set("model_fits", self.state.fits as f64);
+        if let Some(m) = self.state.last_holdout_mse {
+            row.set("model_holdout_mse", m);
+        }
+        if let Some(e) = self.state.last_epochs {
+            row.set("model_epochs", e as f64);
+        }
+        if s.steps > 0 {
+            let per_step_ms = |secs: f64| secs / s.steps as f64 * 1e3;
+            row.set("plan_ms", per_step_ms(s.plan_s))
+                .set("sac_ms", per_step_ms(s.sac_s))
+                .set("model_ms", per_step_ms(s.model_s));
+        }
+        if s.planned > 0 {
+            let n = s.planned as f64;
+            row.set("plan_best_return", s.plan_best_return / n)
+                .set("plan_ess", s.plan_ess / n);
+            if self.mode == LoopMode::LoopSac {
+                row.set("actor_divergence", s.divergence / n);
+            }
+        }
+        row
+    }
+
+    fn save(&self, dir: &Path, with_buffer: bool) -> Result<()> {
+        self.sac.save(dir, with_buffer)?;
+        self.model.save(&dir.join("model"))?;
+        let mut state = self.state.clone();
+        state.solution = self.planner.solution().to_vec();
+        write_json(&dir.join("loop_state.json"), &state)
+    }
+
+    fn load(&mut self, dir: &Path, with_buffer: bool) -> Result<()> {
+        self.sac.load(dir, with_buffer)?;
+        let model = DynamicsModel::load(&dir.join("model"))?;
+        if model.obs_dim() != self.model.obs_dim() || model.act_dim() != self.model.act_dim() {
+            return Err(Error::Input(format!(
+                "{}: the model is for {}+{} dims, this task has {}+{}",
+                dir.join("model").display(),
+                model.obs_dim(),
+                model.act_dim(),
+                self.model.obs_dim(),
+                self.model.act_dim()
+            )));
+        }
+        self.model = model;
+        let state: LoopState = read_json(&dir.join("loop_state.json"))?;
+        self.planner.set_solution(&state.solution)?;
+        self.state = state;
+        Ok(())
+    }
+}

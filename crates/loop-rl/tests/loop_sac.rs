@@ -1,0 +1,149 @@
+//! LOOP-SAC, SAC-evalLOOP and PETS through the online loop, on small networks so the tests stay
+//! quick: what each logs, that the planner really acts, and that an interrupted run resumes to
+//! the uninterrupted one's metrics.
+
+mod common;
+
+use std::sync::atomic::AtomicBool;
+
+use common::{StopAt, metrics, seeded_metrics};
+use loop_rl::agents;
+use loop_rl::train::{Resume, RunDir, build_env, checkpoint, train_online};
+use loop_rl::{Config, ConfigBuilder};
+
+/// Pendulum with small networks: random actions to step 150, model fits every 100 steps.
+fn config(algo: &str, steps: usize) -> Config {
+    ConfigBuilder::new()
+        .toml_str(&format!(
+            r#"
+[run]
+algo = "{algo}"
+steps = {steps}
+eval_every = 200
+eval_episodes = 1
+checkpoint_every = 250
+[env]
+id = "Pendulum-v1"
+[sac]
+actor_hidden = [32, 32]
+critic_hidden = [32, 32]
+batch_size = 32
+start_steps = 150
+[model]
+ensemble_size = 3
+elites = 2
+hidden = [32, 32]
+weight_decay = [2.5e-5, 5e-5, 1e-4]
+batch_size = 32
+max_epochs = 5
+train_every = 100
+[planner]
+population = 16
+particles = 2
+iterations = 2
+actor_fraction = 0.25
+"#
+        ))
+        .unwrap()
+        .build()
+        .unwrap()
+}
+
+fn run(cfg: &Config, dir: &std::path::Path) -> Vec<std::collections::HashMap<String, f64>> {
+    let env = build_env(cfg).unwrap();
+    let run = RunDir::create(dir, cfg, "test").unwrap();
+    let mut agent = agents::build(cfg, env.as_ref()).unwrap();
+    let s = train_online(cfg, agent.as_mut(), &run, None, &AtomicBool::new(false)).unwrap();
+    assert_eq!(s.steps, cfg.run.steps);
+    metrics(dir)
+}
+
+#[test]
+fn loop_sac_logs_planner_actor_and_model_metrics() {
+    let tmp = tempfile::tempdir().unwrap();
+    let rows = run(&config("loop-sac", 400), tmp.path());
+    assert_eq!(rows.len(), 2);
+    let last = &rows[1];
+    for col in [
+        "eval_return",
+        "eval_actor_return",
+        "actor_divergence",
+        "model_holdout_mse",
+        "plan_ms",
+        "sac_ms",
+        "model_ms",
+        "q_loss",
+    ] {
+        let v = last
+            .get(col)
+            .unwrap_or_else(|| panic!("no column {col}: {last:?}"));
+        assert!(v.is_finite(), "{col} = {v}");
+    }
+    // Fits at 100, 200, 300, 400; the planner acted from step 150 on, and it is not the actor.
+    assert_eq!(last["model_fits"], 4.0);
+    assert!(last["plan_ms"] > 0.0 && last["model_ms"] > 0.0);
+    assert!(last["actor_divergence"] > 0.0);
+    // ARC and the bare actor are different policies: their returns differ.
+    assert_ne!(last["eval_return"], last["eval_actor_return"]);
+}
+
+#[test]
+fn sac_evalloop_trains_like_sac_and_pets_learns_no_value() {
+    let tmp = tempfile::tempdir().unwrap();
+    let evalloop = run(&config("sac-evalloop", 400), &tmp.path().join("evalloop"));
+    let sac = run(&config("sac", 400), &tmp.path().join("sac"));
+    // SAC-evalLOOP acts with SAC: the bare actor's evaluation is plain SAC's, step for step;
+    // its `eval_return` is ARC's.
+    for (e, s) in evalloop.iter().zip(&sac) {
+        assert_eq!(e["eval_actor_return"], s["eval_return"]);
+        assert_eq!(e["q_loss"], s["q_loss"]);
+    }
+    assert!(
+        evalloop[1]["plan_ms"] == 0.0,
+        "SAC-evalLOOP plans only to evaluate"
+    );
+    assert!(evalloop[1].contains_key("model_holdout_mse"));
+
+    let pets = run(&config("pets", 400), &tmp.path().join("pets"));
+    let last = &pets[1];
+    assert!(!last.contains_key("q_loss") && !last.contains_key("eval_actor_return"));
+    assert!(last["plan_ms"] > 0.0 && last["eval_return"].is_finite());
+}
+
+#[test]
+fn loop_sac_resumes_mid_episode_to_the_uninterrupted_run() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = config("loop-sac", 600);
+    let env = build_env(&cfg).unwrap();
+    let never = AtomicBool::new(false);
+    let full = tmp.path().join("full");
+    run(&cfg, &full);
+
+    // Cut at 345: inside an episode, after the checkpoint at 250 and the model fit at 300.
+    let cut = RunDir::create(&tmp.path().join("cut"), &cfg, "test").unwrap();
+    let flag = AtomicBool::new(false);
+    let mut agent = StopAt {
+        inner: agents::build(&cfg, env.as_ref()).unwrap(),
+        stop_at: 345,
+        flag: &flag,
+    };
+    let s = train_online(&cfg, &mut agent, &cut, None, &flag).unwrap();
+    assert!(s.interrupted);
+    let (ckpt, state) = checkpoint::latest(&cut.path).unwrap();
+    assert_eq!(state.step, 345);
+    assert!(!state.episode_actions.is_empty());
+    let mut agent = agents::build(&cfg, env.as_ref()).unwrap();
+    let resume = Resume {
+        checkpoint: ckpt,
+        state,
+        with_buffer: true,
+    };
+    let s = train_online(&cfg, agent.as_mut(), &cut, Some(resume), &never).unwrap();
+    assert!(!s.interrupted && s.steps == 600);
+    let (a, b) = (seeded_metrics(&full), seeded_metrics(&cut.path));
+    assert_eq!(a.len(), 3);
+    assert_eq!(
+        a, b,
+        "resumed LOOP-SAC run differs from the uninterrupted one"
+    );
+}
