@@ -1,9 +1,14 @@
 #!/usr/bin/env bash
-# Trains SAC on the default task (Pendulum-v1, 10k steps) with progress on the terminal and prints
-# where the results are (metrics, plot, checkpoint).
-# Installs what it needs first (scripts/setup.sh). Extra arguments go to `loop-rl train`.
+# Trains LOOP-SAC on the default task (Pendulum-v1, 10k steps) with progress on the terminal and
+# prints where the results are (metrics, plot, checkpoint).
+# Installs what it needs first (scripts/setup.sh). Extra arguments go to `loop-rl train`
+# (e.g. --algo sac for the baseline, --steps 5000, --seed 3).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 scripts/setup.sh
 cargo build --release --locked -p loop-rl
-exec ./target/release/loop-rl train --preset pendulum --algo sac "$@"
+algo=(--algo loop-sac)
+for a in "$@"; do
+  case "$a" in --algo | --algo=*) algo=() ;; esac
+done
+exec ./target/release/loop-rl train --preset pendulum "${algo[@]}" "$@"

@@ -50,6 +50,9 @@ pub struct RunConfig {
     /// (SAC trains alone, ARC only evaluates), `pets` (CEM over H model rewards, no value), or
     /// `random` (a uniform-random policy through the same loop and evaluation).
     pub algo: String,
+    /// Name of this variant in `loop-rl report` (empty: the algorithm's name), e.g. `loop-cem`
+    /// for LOOP-SAC with `planner.kind = "cem"`.
+    pub label: String,
     /// Master seed; every random stream (env, buffer, planner, init) is derived from it.
     pub seed: u64,
     /// Environment steps to train for (after action repeat).
@@ -70,6 +73,7 @@ impl Default for RunConfig {
     fn default() -> Self {
         Self {
             algo: "random".into(),
+            label: String::new(),
             seed: 0,
             steps: 10_000,
             eval_every: 1_000,
@@ -281,8 +285,8 @@ pub struct PlannerConfig {
     pub actor_fraction: f64,
     /// false (spec §2.4 step 3, the authors' code): N Gaussian candidates plus the ⌊β·N⌋ actor
     /// ones. true: N candidates in all, ⌊β·N⌋ of them from the actor (the mixture prior
-    /// β·π + (1−β)·N(μ, σ) taken literally; β = 1 leaves only actor candidates, as offline ARC
-    /// wants).
+    /// β·π + (1−β)·N(μ, σ) taken literally). Either way β = 1, the pure actor prior (D.5.3,
+    /// offline ARC), leaves only the N actor candidates.
     pub population_includes_actor: bool,
     /// η, the temperature of the weights exp((R − max R)/η).
     pub temperature: f64,

@@ -455,3 +455,73 @@ fn eval_and_resume_from_the_cli() {
         "--resume takes the run's own config"
     );
 }
+
+#[test]
+fn report_averages_runs_over_seeds() {
+    let tmp = tempfile::tempdir().unwrap();
+    for seed in ["0", "1"] {
+        let dir = tmp.path().join("runs").join(seed);
+        let out = train(
+            &dir,
+            &[
+                "--steps",
+                "400",
+                "--seed",
+                seed,
+                "--set",
+                "run.eval_every=200",
+                "--set",
+                "run.eval_episodes=1",
+            ],
+        );
+        assert!(out.status.success());
+    }
+    let report = tmp.path().join("report");
+    let out = run(&[
+        "report",
+        tmp.path().join("runs").to_str().unwrap(),
+        "--out",
+        report.to_str().unwrap(),
+        "--at",
+        "200,400",
+        "--reach",
+        "Pendulum-v1=-100000",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let md = std::fs::read_to_string(report.join("returns.md")).unwrap();
+    // One group (random on Pendulum-v1) with both seeds; any return clears −100000 at once.
+    assert!(md.contains("| random | 0 1 |"), "{md}");
+    assert!(md.contains("200; 200, 200 |"), "{md}");
+    let csv = std::fs::read_to_string(report.join("returns.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 3, "{csv}");
+    for f in ["Pendulum-v1.svg", "Pendulum-v1.png"] {
+        assert!(report.join(f).is_file(), "{f}");
+    }
+    assert_user_error(
+        &run(&["report", tmp.path().join("none").to_str().unwrap()]),
+        "not a directory",
+    );
+    assert_user_error(&run(&["report", report.to_str().unwrap()]), "no runs");
+    assert_user_error(
+        &run(&[
+            "report",
+            tmp.path().join("runs").to_str().unwrap(),
+            "--reach",
+            "Pendulum-v1=high",
+        ]),
+        "--reach Pendulum-v1=high",
+    );
+    assert_user_error(
+        &run(&[
+            "report",
+            tmp.path().join("runs").to_str().unwrap(),
+            "--metric",
+            "eval_retrun",
+        ]),
+        "no column `eval_retrun`",
+    );
+}

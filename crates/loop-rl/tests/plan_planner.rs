@@ -122,7 +122,6 @@ fn a_terminal_value_that_prefers_one_action_wins() {
 fn actor_fraction_one_yields_only_actor_sequences() {
     let c = PlannerConfig {
         actor_fraction: 1.0,
-        population_includes_actor: true,
         ..PlannerConfig::default()
     };
     let mut planner = Planner::new(&c, 0.99, 2, &LOW, &HIGH).unwrap();

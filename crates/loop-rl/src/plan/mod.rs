@@ -188,7 +188,8 @@ impl Planner {
             PlannerKind::Arc => ((cfg.actor_fraction * n as f64).floor() as usize).min(n),
             PlannerKind::Cem | PlannerKind::Mppi => 0,
         };
-        let n_cand = if cfg.population_includes_actor {
+        // β = 1 is the pure actor prior (D.5.3, offline ARC): no Gaussian candidates at all.
+        let n_cand = if cfg.population_includes_actor || n_actor == n {
             n
         } else {
             n + n_actor
@@ -236,8 +237,8 @@ impl Planner {
         &self.cfg
     }
 
-    /// Candidates per iteration (N + ⌊β·N⌋, or N with `population_includes_actor`) and how many
-    /// of them come from the actor (⌊β·N⌋).
+    /// Candidates per iteration (N + ⌊β·N⌋; N with `population_includes_actor` or β = 1) and how
+    /// many of them come from the actor (⌊β·N⌋).
     pub fn candidates(&self) -> (usize, usize) {
         (self.n_cand, self.n_actor)
     }

@@ -1,5 +1,7 @@
-//! What a run writes for people: metrics files (CSV + JSONL) and learning-curve plots.
+//! What a run writes for people: metrics files (CSV + JSONL) and learning-curve plots; and
+//! `loop-rl report`'s comparison of several runs ([`compare`]).
 
+pub mod compare;
 pub mod metrics;
 pub mod plot;
 
