@@ -6,8 +6,10 @@
 mod plan_common;
 
 use loop_envs::NeverTerminal;
-use loop_rl::config::{PlannerConfig, PlannerKind};
-use loop_rl::plan::Planner;
+use loop_nn::{Device, TanhGaussian, TwinQ};
+use loop_rl::config::{ModelConfig, PlannerConfig, PlannerKind};
+use loop_rl::model::{DynamicsModel, ModelDynamics};
+use loop_rl::plan::{ActorWorkspace, CriticValue, CriticWorkspace, DeterministicActor, Planner};
 use plan_common::{GainActor, Linear, Quadratic};
 use rand::SeedableRng;
 use rand_pcg::Pcg64;
@@ -85,4 +87,79 @@ fn planning_allocates_nothing_when_warm() {
             "{kind:?} (shared first step: {shared}): allocations per planning step"
         );
     }
+}
+
+/// LOOP-SAC's planning path: the real ensemble through `ModelDynamics`, the twin critic and the
+/// actor through their adapters. Our code allocates nothing when warm; the `gemm` crate allocates
+/// its packing buffer inside each large matrix product (gemm-common 0.19, `MemBuffer::new` per
+/// call), a fixed count per planning call. So: the count is the same every call and does not grow
+/// with the number of candidates (an allocation per row or candidate would).
+#[test]
+fn planning_through_the_real_networks_allocates_per_matmul_not_per_row() {
+    let (o, a) = (5, 2);
+    let model_cfg = ModelConfig {
+        hidden: vec![64, 64],
+        weight_decay: vec![0.0; 3],
+        ..ModelConfig::default()
+    };
+    let mut init = Pcg64::seed_from_u64(0);
+    let model = DynamicsModel::new(&model_cfg, o, a, &mut init).unwrap();
+    let (low, high) = (vec![-1.0f32; a], vec![1.0f32; a]);
+    let critic = TwinQ::new(o + a, &[64, 64], &Device::Cpu, &mut init).unwrap();
+    let actor = TanhGaussian::new(o, &[64, 64], &low, &high, &Device::Cpu, &mut init).unwrap();
+    let obs = [0.1f32, -0.2, 0.3, 0.0, 0.5];
+    let mut steady = Vec::new();
+    // One worker thread, so that every allocation of the call happens on the counted thread.
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap();
+    for population in [100, 300] {
+        let cfg = PlannerConfig {
+            population,
+            ..PlannerConfig::default()
+        };
+        let mut planner = Planner::new(&cfg, 0.99, o, &low, &high).unwrap();
+        let mut ws = model.workspace(0);
+        let (mut cws, mut aws) = (CriticWorkspace::default(), ActorWorkspace::default());
+        let mut rng = Pcg64::seed_from_u64(1);
+        let counts: Vec<usize> = pool.install(|| {
+            [true, true, false, true]
+                .into_iter()
+                .map(|explore| {
+                    let before = allocs();
+                    planner
+                        .act(
+                            &obs,
+                            explore,
+                            &mut ModelDynamics::new(&model, true, &mut ws).unwrap(),
+                            &mut CriticValue {
+                                net: &critic,
+                                ws: &mut cws,
+                            },
+                            &mut DeterministicActor {
+                                net: &actor,
+                                low: &low,
+                                high: &high,
+                                ws: &mut aws,
+                            },
+                            &NeverTerminal,
+                            &mut rng,
+                        )
+                        .unwrap();
+                    allocs() - before
+                })
+                .collect()
+        });
+        let warm = counts[1];
+        assert!(
+            counts[1..].iter().all(|&c| c.abs_diff(warm) <= 2),
+            "N {population}: allocations per planning step vary: {counts:?}"
+        );
+        steady.push(warm);
+    }
+    assert!(
+        steady[0].abs_diff(steady[1]) <= 2,
+        "allocations grow with the candidates: {steady:?} for N = 100, 300"
+    );
 }
