@@ -395,6 +395,11 @@ pub const PRESETS: &[(&str, &str, &str)] = &[
         include_str!("../presets/ant.toml"),
     ),
     (
+        "humanoid",
+        "HumanoidTruncatedObs-v5, 100k steps, Table 3 ARC settings",
+        include_str!("../presets/humanoid.toml"),
+    ),
+    (
         "swimmer",
         "Swimmer-v5, 100k steps, Table 3 ARC settings",
         include_str!("../presets/swimmer.toml"),
