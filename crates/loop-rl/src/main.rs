@@ -430,6 +430,17 @@ fn cmd_eval(args: EvalArgs) -> anyhow::Result<()> {
     for (k, (r, l)) in result.returns.iter().zip(&result.lengths).enumerate() {
         println!("  episode {k}: return {r:.2}, length {l}");
     }
+    // The agent's other policies on the same episodes (LOOP: the bare actor).
+    for (which, name) in agent.extra_evaluations().into_iter().enumerate() {
+        let extra = evaluate(env.as_mut(), episodes, seed, |o, new, a| {
+            agent.act_eval_extra(which, o, new, a)
+        })?;
+        println!(
+            "{name}: {:.2} ± {:.2} over {episodes} episodes",
+            extra.mean_return(),
+            extra.std_return()
+        );
+    }
     Ok(())
 }
 

@@ -525,3 +525,66 @@ fn report_averages_runs_over_seeds() {
         "no column `eval_retrun`",
     );
 }
+
+#[test]
+fn loop_sac_eval_reproduces_the_last_evaluation() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("run");
+    let d = dir.to_str().unwrap();
+    let small = [
+        "--algo",
+        "loop-sac",
+        "--steps",
+        "400",
+        "--set",
+        "run.eval_every=200",
+        "--set",
+        "run.eval_episodes=1",
+        "--set",
+        "sac.start_steps=150",
+        "--set",
+        "sac.actor_hidden=[32, 32]",
+        "--set",
+        "sac.critic_hidden=[32, 32]",
+        "--set",
+        "sac.batch_size=32",
+        "--set",
+        "model.ensemble_size=3",
+        "--set",
+        "model.elites=2",
+        "--set",
+        "model.hidden=[32, 32]",
+        "--set",
+        "model.weight_decay=[0.0, 0.0, 0.0]",
+        "--set",
+        "model.max_epochs=3",
+        "--set",
+        "model.train_every=100",
+        "--set",
+        "planner.population=16",
+        "--set",
+        "planner.particles=2",
+    ];
+    let out = train(&dir, &small);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let rows = common::metrics(&dir);
+    let last = rows.last().unwrap();
+    let out = run(&["eval", "--run", d]);
+    assert!(out.status.success());
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert!(
+        text.contains(&format!("return {:.2} ±", last["eval_return"])),
+        "{text}\nlast row: {last:?}"
+    );
+    assert!(
+        text.contains(&format!(
+            "eval_actor_return: {:.2} ±",
+            last["eval_actor_return"]
+        )),
+        "{text}"
+    );
+}

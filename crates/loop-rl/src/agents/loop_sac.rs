@@ -17,6 +17,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use loop_envs::{BoxSpace, TaskFns};
+use rand::Rng;
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 
@@ -69,7 +70,8 @@ struct Stats {
 struct LoopState {
     /// Noise of the training planner (candidates, model samples, the executed draw).
     plan_rng: Pcg64,
-    /// Noise of the evaluation planner.
+    /// Noise of the evaluation planner; restarted after every evaluation, so each evaluation (and
+    /// `loop-rl eval` of a checkpoint) plans with the same noise.
     eval_rng: Pcg64,
     /// Hold-out draws and shuffles of the model fits.
     model_rng: Pcg64,
@@ -93,6 +95,8 @@ pub struct LoopSacAgent {
     planner: Planner,
     eval_planner: Planner,
     elites_only: bool,
+    /// The start of the evaluation planner's stream.
+    eval_rng_start: Pcg64,
     task: Arc<dyn TaskFns>,
     low: Vec<f32>,
     high: Vec<f32>,
@@ -165,6 +169,7 @@ impl LoopSacAgent {
             planner,
             eval_planner,
             elites_only: pcfg.elites_only,
+            eval_rng_start: seeds.rng("eval-plan"),
             task,
             obs32: vec![0.0; obs_dim],
             actor_action: vec![0.0; act_dim],
@@ -341,12 +346,15 @@ impl Agent for LoopSacAgent {
 
     fn act_eval(&mut self, obs: &[f64], new_episode: bool, action: &mut [f32]) -> Result<()> {
         if self.state.fits == 0 {
-            // Nothing to plan with yet: the actor (PETS: uniform, as in its warm-up).
-            return if self.mode.learns_sac() {
-                self.sac.act_eval(obs, new_episode, action)
-            } else {
-                self.sac.act(obs, 0, new_episode, action)
-            };
+            // Nothing to plan with yet: the actor (PETS: uniform, as in its warm-up, drawn from
+            // the evaluation stream so that evaluating leaves training's streams alone).
+            if self.mode.learns_sac() {
+                return self.sac.act_eval(obs, new_episode, action);
+            }
+            for ((a, lo), hi) in action.iter_mut().zip(&self.low).zip(&self.high) {
+                *a = self.state.eval_rng.random_range(*lo..=*hi);
+            }
+            return Ok(());
         }
         if new_episode {
             self.eval_planner.reset();
@@ -394,6 +402,8 @@ impl Agent for LoopSacAgent {
     }
 
     fn take_metrics(&mut self) -> Row {
+        // Called once per evaluation, after it: the next evaluation starts the stream afresh.
+        self.state.eval_rng = self.eval_rng_start.clone();
         let s = std::mem::take(&mut self.state.stats);
         let mut row = if self.mode.learns_sac() {
             self.sac.take_metrics()
