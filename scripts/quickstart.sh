@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# Trains LOOP-SAC on the default task (Pendulum-v1, 10k steps) with progress on the terminal and
-# prints where the results are (metrics, plot, checkpoint).
+# Trains LOOP-SAC on the default task (Pendulum-v1, 5000 steps; an evaluation of ARC every 1000)
+# with progress on the terminal and prints where the results are (metrics, plot, checkpoint).
 # Installs what it needs first (scripts/setup.sh). Extra arguments go to `loop-rl train`
 # (e.g. --algo sac for the baseline, --steps 5000, --seed 3).
 set -euo pipefail
@@ -8,7 +8,11 @@ cd "$(dirname "$0")/.."
 scripts/setup.sh
 cargo build --release --locked -p loop-rl
 algo=(--algo loop-sac)
+steps=(--steps 5000)
 for a in "$@"; do
-  case "$a" in --algo | --algo=*) algo=() ;; esac
+  case "$a" in
+    --algo | --algo=*) algo=() ;;
+    --steps | --steps=*) steps=() ;;
+  esac
 done
-exec ./target/release/loop-rl train --preset pendulum "${algo[@]}" "$@"
+exec ./target/release/loop-rl train --preset pendulum "${algo[@]}" "${steps[@]}" "$@"
