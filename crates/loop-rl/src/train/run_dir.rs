@@ -52,6 +52,7 @@ impl RunDir {
                 path.display()
             ))
         })?;
+        let text = drop_retired_keys(&text, &file)?;
         let config = crate::config::ConfigBuilder::new()
             .toml_str(&text)
             .and_then(|b| b.build())
@@ -70,5 +71,67 @@ impl RunDir {
 
     pub fn log_file(&self) -> PathBuf {
         self.path.join("train.log")
+    }
+}
+
+/// Keys that older versions wrote into `config.toml` and that no longer exist, with why. A run
+/// directory of an older version still opens (for `--resume` and `eval`); the key is ignored.
+const RETIRED_KEYS: &[(&str, &str, &str)] = &[
+    (
+        "sac",
+        "log_std_min",
+        "the log-std clamp is loop-nn's fixed [-20, 2]",
+    ),
+    (
+        "sac",
+        "log_std_max",
+        "the log-std clamp is loop-nn's fixed [-20, 2]",
+    ),
+];
+
+fn drop_retired_keys(text: &str, file: &Path) -> Result<String> {
+    let mut table: toml::Table = text
+        .parse()
+        .map_err(|e| Error::Input(format!("{}: not TOML ({e})", file.display())))?;
+    let mut dropped = false;
+    for (section, key, why) in RETIRED_KEYS {
+        if let Some(toml::Value::Table(t)) = table.get_mut(*section)
+            && t.remove(*key).is_some()
+        {
+            eprintln!(
+                "warning: {}: ignoring retired key {section}.{key} ({why})",
+                file.display()
+            );
+            dropped = true;
+        }
+    }
+    Ok(if dropped {
+        toml::to_string(&table).expect("a parsed table serialises")
+    } else {
+        text.to_string()
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_run_of_an_older_version_with_retired_keys_opens() {
+        let dir = tempfile::tempdir().unwrap();
+        let config = Config::default();
+        RunDir::create(dir.path(), &config, "test").unwrap();
+        let file = dir.path().join("config.toml");
+        let text = std::fs::read_to_string(&file).unwrap();
+        let old = text.replace("[sac]\n", "[sac]\nlog_std_min = -20.0\nlog_std_max = 2.0\n");
+        assert_ne!(old, text);
+        std::fs::write(&file, old).unwrap();
+        let (_, opened) = RunDir::open(dir.path()).unwrap();
+        assert_eq!(opened, config);
+        // Any other unknown key is still an error.
+        let bad = text.replace("[sac]\n", "[sac]\nlog_std_mox = 2.0\n");
+        std::fs::write(&file, bad).unwrap();
+        let err = RunDir::open(dir.path()).err().unwrap().to_string();
+        assert!(err.contains("log_std_mox"), "{err}");
     }
 }
