@@ -82,10 +82,22 @@ fn cmd_report(args: ReportArgs) -> anyhow::Result<()> {
         reach.push((task, value));
     }
     let dirs = compare::find_runs(&args.runs)?;
-    let runs = dirs
-        .iter()
-        .map(|d| compare::read_run(d, &args.metric))
-        .collect::<loop_rl::Result<Vec<_>>>()?;
+    // Runs without the metric (e.g. SAC has no eval_actor_return) are left out, with a warning.
+    let mut runs = Vec::new();
+    let mut missing = Vec::new();
+    for d in &dirs {
+        match compare::read_run(d, &args.metric) {
+            Ok(r) => runs.push(r),
+            Err(e) if compare::is_missing_column(&e) => missing.push(e),
+            Err(e) => return Err(e.into()),
+        }
+    }
+    if runs.is_empty() {
+        return Err(missing.remove(0).into());
+    }
+    for e in &missing {
+        eprintln!("warning: {e}; leaving that run out");
+    }
     let spec = compare::ReportSpec {
         metric: args.metric.clone(),
         at: args.at.clone(),

@@ -524,6 +524,27 @@ fn report_averages_runs_over_seeds() {
         ]),
         "no column `eval_retrun`",
     );
+    // A metric only some runs have: the others are left out with a warning.
+    let csv = tmp.path().join("runs/1/metrics.csv");
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let mut lines = text.lines();
+    let mut patched = format!("{},only_here\n", lines.next().unwrap());
+    for l in lines {
+        patched.push_str(&format!("{l},1.5\n"));
+    }
+    std::fs::write(&csv, patched).unwrap();
+    let out = run(&[
+        "report",
+        tmp.path().join("runs").to_str().unwrap(),
+        "--out",
+        report.to_str().unwrap(),
+        "--metric",
+        "only_here",
+    ]);
+    assert!(out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("leaving that run out"));
+    let md = std::fs::read_to_string(report.join("returns.md")).unwrap();
+    assert!(md.contains("| random | 1 | 1.5 ± 0.0 @ 400 |"), "{md}");
 }
 
 #[test]

@@ -112,7 +112,7 @@ pub fn read_run(dir: &Path, metric: &str) -> Result<RunSeries> {
     let col = |name: &str| {
         header.iter().position(|h| *h == name).ok_or_else(|| {
             Error::Input(format!(
-                "{}: no column `{name}` (columns: {})",
+                "{}{MISSING_COLUMN}{name}` (columns: {})",
                 path.display(),
                 header.join(", ")
             ))
@@ -136,6 +136,13 @@ pub fn read_run(dir: &Path, metric: &str) -> Result<RunSeries> {
         points,
     })
 }
+
+/// Whether `read_run` failed because the run has no such metrics column.
+pub fn is_missing_column(e: &Error) -> bool {
+    matches!(e, Error::Input(m) if m.contains(MISSING_COLUMN))
+}
+
+const MISSING_COLUMN: &str = ": no column `";
 
 /// Mean and population std over the runs that have a value at `step`; `None` when none has.
 fn stats_at(runs: &[&RunSeries], step: u64) -> Option<(f64, f64, usize)> {
