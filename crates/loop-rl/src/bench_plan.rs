@@ -20,8 +20,16 @@ fn nn(e: loop_nn::Error) -> Error {
     Error::Input(format!("bench plan: {e}"))
 }
 
-/// Floating-point operations of one planning call (2 per multiply-add of the layers).
-fn flops_per_call(cfg: &PlannerConfig, k: usize, o: usize, a: usize, hidden: &[usize]) -> f64 {
+/// Floating-point operations of one planning call (2 per multiply-add of the layers) for
+/// `(n, n_act)` = [`Planner::candidates`].
+fn flops_per_call(
+    cfg: &PlannerConfig,
+    (n, n_act): (usize, usize),
+    k: usize,
+    o: usize,
+    a: usize,
+    hidden: &[usize],
+) -> f64 {
     let mlp = |widths: &[usize]| -> f64 {
         widths.windows(2).map(|w| (w[0] * w[1]) as f64).sum::<f64>() * 2.0
     };
@@ -30,13 +38,6 @@ fn flops_per_call(cfg: &PlannerConfig, k: usize, o: usize, a: usize, hidden: &[u
     model.push(2 * (o + 1));
     let critic = [o + a, 256, 256, 1];
     let actor = [o, 256, 256, 2 * a];
-    let n_act = (cfg.actor_fraction * cfg.population as f64).floor() as usize;
-    // Spec §2.4 step 3: N Gaussian candidates plus the actor's (unless the population includes them).
-    let n = if cfg.population_includes_actor {
-        cfg.population
-    } else {
-        cfg.population + n_act
-    };
     let h = cfg.horizon;
     let rows = (k * n * cfg.particles) as f64;
     // The first model step runs once per (member, candidate): its particles share the input.
@@ -106,7 +107,14 @@ pub fn bench_plan(obs_dim: usize, act_dim: usize, json: bool) -> Result<()> {
     }
     times.sort_by(f64::total_cmp);
     let median = times[times.len() / 2];
-    let flops = flops_per_call(&cfg, elites, obs_dim, act_dim, &hidden);
+    let flops = flops_per_call(
+        &cfg,
+        planner.candidates(),
+        elites,
+        obs_dim,
+        act_dim,
+        &hidden,
+    );
     let (hz, ms, gflops) = (1.0 / median, median * 1e3, flops / median / 1e9);
     let (p10, p90) = (
         times[times.len() / 10] * 1e3,
