@@ -94,7 +94,6 @@ pub struct LoopSacAgent {
     start_steps: usize,
     planner: Planner,
     eval_planner: Planner,
-    elites_only: bool,
     /// The start of the evaluation planner's stream.
     eval_rng_start: Pcg64,
     task: Arc<dyn TaskFns>,
@@ -119,12 +118,6 @@ impl LoopSacAgent {
         let sac = SacAgent::new(&config.sac, obs_dim, action_space, seeds)?;
         let act_dim = action_space.low.len();
         let model = DynamicsModel::new(&config.model, obs_dim, act_dim, &mut seeds.rng("model"))?;
-        if !config.model.learn_reward {
-            return Err(Error::Input(format!(
-                "{}: planning scores imagined rewards; set model.learn_reward = true",
-                config.run.algo
-            )));
-        }
         let mut pcfg: PlannerConfig = config.planner.clone();
         if mode == LoopMode::Pets {
             if pcfg.kind == PlannerKind::Arc {
@@ -147,7 +140,9 @@ impl LoopSacAgent {
         }
         let (n_cand, _) = planner.candidates();
         let rows = n_cand * pcfg.particles;
-        let model_ws = model.workspace(rows);
+        let mut model_ws = model.workspace(rows);
+        // Fails now, not at the first planned step, for a model that cannot plan.
+        ModelDynamics::new(&model, pcfg.elites_only, &mut model_ws)?;
         Ok(Self {
             mode,
             state: LoopState {
@@ -168,7 +163,6 @@ impl LoopSacAgent {
             start_steps: config.sac.start_steps,
             planner,
             eval_planner,
-            elites_only: pcfg.elites_only,
             eval_rng_start: seeds.rng("eval-plan"),
             task,
             obs32: vec![0.0; obs_dim],
@@ -207,7 +201,6 @@ impl LoopSacAgent {
             actor_ws,
             state,
             obs32,
-            elites_only,
             ..
         } = self;
         let (planner, rng) = if eval {
@@ -215,7 +208,8 @@ impl LoopSacAgent {
         } else {
             (planner, &mut state.plan_rng)
         };
-        let mut dynamics = ModelDynamics::new(model, *elites_only, model_ws)?;
+        let elites_only = planner.config().elites_only;
+        let mut dynamics = ModelDynamics::new(model, elites_only, model_ws)?;
         let explore = !eval;
         let a = if *mode == LoopMode::Pets {
             planner.act(

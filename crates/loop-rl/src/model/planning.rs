@@ -77,20 +77,9 @@ impl Dynamics for ModelDynamics<'_> {
         next_obs: &mut [f32],
         reward: &mut [f32],
     ) -> Result<()> {
-        let o = self.model.obs_dim();
-        let dist = self
-            .model
-            .predict_distribution(self.members, obs, actions, rows, self.ws)?;
-        let d2 = 2 * self.model.target_dim();
-        for (i, ((y, s), nx)) in dist
-            .chunks_exact(d2)
-            .zip(obs.chunks_exact(o))
-            .zip(next_obs.chunks_exact_mut(o))
-            .enumerate()
-        {
-            reward[i] = Self::sample(y, s, rng, nx);
-        }
-        Ok(())
+        // One sample per input row: the shared step with a single particle.
+        self.step_particles(obs, actions, rows, 1, rng, next_obs, reward)
+            .map(|_| ())
     }
 
     fn step_particles(
