@@ -14,7 +14,7 @@ use loop_rl::report::plot;
 use loop_rl::rollout::rollout;
 use loop_rl::seeding::Seeds;
 use loop_rl::train::{
-    self, Resume, RunDir, build_env, checkpoint, evaluate, run_dir, train_online,
+    self, Resume, RunDir, build_env, checkpoint, evaluate, evaluate_extras, run_dir, train_online,
 };
 
 /// LOOP — Learning Off-Policy with Online Planning (Sikchi, Zhou, Held; CoRL 2021).
@@ -443,10 +443,7 @@ fn cmd_eval(args: EvalArgs) -> anyhow::Result<()> {
         println!("  episode {k}: return {r:.2}, length {l}");
     }
     // The agent's other policies on the same episodes (LOOP: the bare actor).
-    for (which, name) in agent.extra_evaluations().into_iter().enumerate() {
-        let extra = evaluate(env.as_mut(), episodes, seed, |o, new, a| {
-            agent.act_eval_extra(which, o, new, a)
-        })?;
+    for (name, extra) in evaluate_extras(env.as_mut(), agent.as_mut(), episodes, seed)? {
         println!(
             "{name}: {:.2} ± {:.2} over {episodes} episodes",
             extra.mean_return(),

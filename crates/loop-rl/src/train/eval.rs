@@ -3,6 +3,7 @@
 
 use loop_envs::Env;
 
+use crate::agents::Agent;
 use crate::error::{Error, Result};
 
 /// Returns, lengths and costs of the evaluated episodes.
@@ -74,4 +75,23 @@ pub fn evaluate(
         result.costs.push(cost);
     }
     Ok(result)
+}
+
+/// Each of `agent`'s extra evaluations ([`Agent::extra_evaluations`], e.g. LOOP's bare actor) on
+/// the same episodes as [`evaluate`]: its metrics column and its result, in order.
+pub fn evaluate_extras(
+    env: &mut dyn Env,
+    agent: &mut dyn Agent,
+    episodes: usize,
+    seed: u64,
+) -> Result<Vec<(&'static str, EvalResult)>> {
+    let names = agent.extra_evaluations();
+    let mut out = Vec::with_capacity(names.len());
+    for (which, name) in names.into_iter().enumerate() {
+        let result = evaluate(env, episodes, seed, |o, new, a| {
+            agent.act_eval_extra(which, o, new, a)
+        })?;
+        out.push((name, result));
+    }
+    Ok(out)
 }

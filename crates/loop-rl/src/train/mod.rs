@@ -6,7 +6,7 @@ pub mod online;
 pub mod progress;
 pub mod run_dir;
 
-pub use eval::{EvalResult, evaluate};
+pub use eval::{EvalResult, evaluate, evaluate_extras};
 pub use online::{Resume, Summary, build_env, train_online};
 pub use run_dir::RunDir;
 

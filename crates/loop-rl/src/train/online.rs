@@ -9,7 +9,7 @@ use std::time::Instant;
 use loop_envs::{ActionRepeat, Env};
 
 use super::checkpoint::{self, LoopState};
-use super::eval::evaluate;
+use super::eval::{evaluate, evaluate_extras};
 use super::progress::Progress;
 use super::run_dir::RunDir;
 use crate::agents::{Agent, Transition};
@@ -199,13 +199,13 @@ pub fn train_online(
                     state.finished_returns.iter().sum::<f64>() / n,
                 );
             }
-            for (which, (col, std_col)) in extra_evals.iter().zip(&extra_std).enumerate() {
-                let extra = evaluate(
-                    eval_env.as_mut(),
-                    config.run.eval_episodes,
-                    eval_seed,
-                    |o, new, a| agent.act_eval_extra(which, o, new, a),
-                )?;
+            let extras = evaluate_extras(
+                eval_env.as_mut(),
+                agent,
+                config.run.eval_episodes,
+                eval_seed,
+            )?;
+            for ((col, extra), std_col) in extras.iter().zip(&extra_std) {
                 row.set(col, extra.mean_return())
                     .set(std_col, extra.std_return());
             }
