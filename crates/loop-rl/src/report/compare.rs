@@ -11,6 +11,8 @@ use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
+pub use super::metrics::is_missing_column;
+use super::metrics::read_columns;
 use super::plot::{Curve, plot_curves};
 use crate::config::Config;
 use crate::error::{Error, IoContext, Result};
@@ -105,29 +107,12 @@ fn run_identity(dir: &Path) -> Result<(String, String, u64)> {
 /// Reads one run's identity and its metric column.
 pub fn read_run(dir: &Path, metric: &str) -> Result<RunSeries> {
     let (task, label, seed) = run_identity(dir)?;
-    let path = dir.join("metrics.csv");
-    let text = std::fs::read_to_string(&path).at(&path)?;
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
-    let col = |name: &str| {
-        header.iter().position(|h| *h == name).ok_or_else(|| {
-            Error::Input(format!(
-                "{}{MISSING_COLUMN}{name}` (columns: {})",
-                path.display(),
-                header.join(", ")
-            ))
-        })
-    };
-    let (cs, cm) = (col("step")?, col(metric)?);
-    let mut points = Vec::new();
-    for line in lines {
-        let cells: Vec<&str> = line.split(',').collect();
-        let step = cells.get(cs).and_then(|v| v.parse::<f64>().ok());
-        let value = cells.get(cm).and_then(|v| v.parse::<f64>().ok());
-        if let (Some(s), Some(v)) = (step, value) {
-            points.push((s as u64, v));
-        }
-    }
+    let cols = read_columns(&dir.join("metrics.csv"), &["step", metric])?;
+    let points = cols[0]
+        .iter()
+        .zip(&cols[1])
+        .filter_map(|(s, v)| Some(((*s)? as u64, (*v)?)))
+        .collect();
     Ok(RunSeries {
         dir: dir.to_path_buf(),
         task,
@@ -136,13 +121,6 @@ pub fn read_run(dir: &Path, metric: &str) -> Result<RunSeries> {
         points,
     })
 }
-
-/// Whether `read_run` failed because the run has no such metrics column.
-pub fn is_missing_column(e: &Error) -> bool {
-    matches!(e, Error::Input(m) if m.contains(MISSING_COLUMN))
-}
-
-const MISSING_COLUMN: &str = ": no column `";
 
 /// Mean and population std over the runs that have a value at `step`; `None` when none has.
 fn stats_at(runs: &[&RunSeries], step: u64) -> Option<(f64, f64, usize)> {
@@ -262,7 +240,7 @@ pub fn write_report(
         }
         let sep = "|---".repeat(head.matches('|').count() - 1) + "|";
         let _ = writeln!(md, "{head}\n{sep}");
-        for (label, rs) in by_label {
+        for ((label, rs), curve) in by_label.iter().zip(&curves) {
             let seeds: Vec<String> = rs.iter().map(|r| r.seed.to_string()).collect();
             let seeds = seeds.join(" ");
             let _ = write!(md, "| {label} | {seeds} |");
@@ -285,7 +263,6 @@ pub fn write_report(
                 }
             }
             if let Some(t) = target {
-                let curve = group_curve(label, rs);
                 let mean_pts: Vec<(u64, f64)> = curve
                     .x
                     .iter()

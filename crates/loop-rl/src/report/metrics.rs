@@ -209,6 +209,44 @@ fn format_csv(v: f64) -> String {
     }
 }
 
+/// Marks the error of [`read_columns`] for a column the file lacks (see [`is_missing_column`]).
+const MISSING_COLUMN: &str = ": no column `";
+
+/// The named columns of a `metrics.csv`, one vector per name with one entry per row (`None` for an
+/// empty or non-numeric cell). A missing column is an error naming the file and its columns.
+pub fn read_columns(path: &Path, names: &[&str]) -> crate::Result<Vec<Vec<Option<f64>>>> {
+    use crate::error::Error;
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| Error::Input(format!("cannot read {}: {e}", path.display())))?;
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
+    let index = names
+        .iter()
+        .map(|name| {
+            header.iter().position(|h| h == name).ok_or_else(|| {
+                Error::Input(format!(
+                    "{}{MISSING_COLUMN}{name}` (columns: {})",
+                    path.display(),
+                    header.join(", ")
+                ))
+            })
+        })
+        .collect::<crate::Result<Vec<usize>>>()?;
+    let mut out = vec![Vec::new(); names.len()];
+    for line in lines {
+        let cells: Vec<&str> = line.split(',').collect();
+        for (col, &i) in out.iter_mut().zip(&index) {
+            col.push(cells.get(i).and_then(|v| v.parse::<f64>().ok()));
+        }
+    }
+    Ok(out)
+}
+
+/// Whether an error of [`read_columns`] is a missing column.
+pub fn is_missing_column(e: &crate::Error) -> bool {
+    matches!(e, crate::Error::Input(m) if m.contains(MISSING_COLUMN))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -7,6 +7,7 @@ use std::sync::OnceLock;
 
 use plotters::prelude::*;
 
+use super::metrics::read_columns;
 use crate::error::{Error, Result};
 
 /// One line of a plot: mean and spread at each x.
@@ -167,37 +168,17 @@ where
 
 /// The evaluation curve of one run directory (mean ± std over evaluation episodes).
 pub fn run_curve(run: &Path, label: &str) -> Result<Curve> {
-    let path = run.join("metrics.csv");
-    let text = std::fs::read_to_string(&path)
-        .map_err(|e| Error::Input(format!("cannot read {}: {e}", path.display())))?;
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
-    let col = |name: &str| {
-        header
-            .iter()
-            .position(|h| *h == name)
-            .ok_or_else(|| Error::Input(format!("{}: no column `{name}`", path.display())))
-    };
-    let (ci, cm, cs) = (col("step")?, col("eval_return")?, col("eval_return_std")?);
-    let mut curve = Curve {
+    let cols = read_columns(
+        &run.join("metrics.csv"),
+        &["step", "eval_return", "eval_return_std"],
+    )?;
+    let values = |c: &[Option<f64>]| c.iter().map(|v| v.unwrap_or(f64::NAN)).collect();
+    Ok(Curve {
         label: label.to_string(),
-        x: Vec::new(),
-        mean: Vec::new(),
-        spread: Vec::new(),
-    };
-    for line in lines {
-        let cells: Vec<&str> = line.split(',').collect();
-        let get = |i: usize| {
-            cells
-                .get(i)
-                .and_then(|v| v.parse::<f64>().ok())
-                .unwrap_or(f64::NAN)
-        };
-        curve.x.push(get(ci));
-        curve.mean.push(get(cm));
-        curve.spread.push(get(cs));
-    }
-    Ok(curve)
+        x: values(&cols[0]),
+        mean: values(&cols[1]),
+        spread: values(&cols[2]),
+    })
 }
 
 /// Writes `learning_curve.svg` and `.png` into a run directory.
