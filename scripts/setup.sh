@@ -1,16 +1,17 @@
 #!/usr/bin/env bash
 # Installs what loop-rl's build, tests and quick start need on a fresh machine, into the project:
-# Python packages (Gymnasium and MuJoCo wheels for reference data and the MuJoCo library) under
-# .deps/py, and the MuJoCo link directory that mujoco-rs builds against (.deps/mujoco/lib) with a
+# Python packages (Gymnasium and MuJoCo wheels for reference data and the MuJoCo library; h5py and
+# Minari for the dataset tests' fixtures) under .deps/py, Debian's libhdf5-dev for the HDF5
+# datasets (when run as root; otherwise it says what to install), and the MuJoCo link directory that mujoco-rs builds against (.deps/mujoco/lib) with a
 # Cargo config fragment (.deps/cargo-mujoco.toml, included by .cargo/config.toml) that puts that
 # directory into every binary's rpath. Safe to run again: it skips what is already there.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
 PY_DIR=.deps/py
-PY_PACKAGES=("gymnasium[mujoco]==1.4.0" "mujoco==3.17.0" "numpy>=2")
+PY_PACKAGES=("gymnasium[mujoco]==1.4.0" "mujoco==3.17.0" "numpy>=2" "h5py==3.16.0" "minari[hdf5]==0.5.4" "pillow")
 
-if ! PYTHONPATH=$PY_DIR python3 -c "import gymnasium, mujoco, numpy, imageio; assert gymnasium.__version__ == '1.4.0' and mujoco.__version__ == '3.17.0'" 2>/dev/null; then
+if ! PYTHONPATH=$PY_DIR python3 -c "import gymnasium, mujoco, numpy, imageio, h5py, minari, PIL; assert gymnasium.__version__ == '1.4.0' and mujoco.__version__ == '3.17.0' and minari.__version__ == '0.5.4'" 2>/dev/null; then
   echo "setup: installing ${PY_PACKAGES[*]} into $PY_DIR"
   python3 -m pip install --quiet --disable-pip-version-check --target "$PY_DIR" --upgrade "${PY_PACKAGES[@]}"
 fi
@@ -38,6 +39,17 @@ rustflags = [\"-C\", \"link-arg=-Wl,-rpath,$MJ_LIB_ABS\"]"
 if [ ! -f "$RPATH_CONFIG" ] || [ "$(cat "$RPATH_CONFIG")" != "$RPATH_TEXT" ]; then
   echo "setup: writing $RPATH_CONFIG (rpath $MJ_LIB_ABS)"
   printf '%s\n' "$RPATH_TEXT" > "$RPATH_CONFIG"
+fi
+
+# HDF5 (D4RL and Minari datasets): loop-rl's default `hdf5` feature builds against libhdf5-dev.
+if ! pkg-config --exists hdf5 2>/dev/null && [ ! -f /usr/include/hdf5/serial/hdf5.h ] && [ ! -f /usr/include/hdf5.h ]; then
+  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+    echo "setup: installing libhdf5-dev and pkg-config (HDF5 datasets)"
+    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libhdf5-dev pkg-config >/dev/null
+  else
+    echo "setup: error: loop-rl needs HDF5: sudo apt-get install libhdf5-dev pkg-config (or build with --no-default-features for .npz datasets only)" >&2
+    exit 1
+  fi
 fi
 
 # A TrueType font for the text of learning-curve plots (Debian's DejaVu Sans).

@@ -7,6 +7,7 @@ pub mod agents;
 pub mod bench_plan;
 pub mod buffer;
 pub mod config;
+pub mod data;
 pub mod error;
 pub mod io;
 pub mod model;

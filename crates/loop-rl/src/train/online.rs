@@ -101,7 +101,7 @@ pub fn train_online(
             (r.state, metrics)
         }
     };
-    let mut progress = Progress::new(config.run.steps, config.run.log_every_s);
+    let mut progress = Progress::new(config.run.steps, state.step, config.run.log_every_s);
     progress.line(&format!(
         "{} {} on {env_id} to {} steps, seed {} → {}",
         if state.step > 0 {

@@ -9,6 +9,8 @@ use indicatif::{ProgressBar, ProgressStyle};
 pub struct Progress {
     bar: Option<ProgressBar>,
     total: usize,
+    // The step this process started at (a resumed run's checkpoint): rates count from here.
+    first_step: usize,
     start: Instant,
     last_line: Instant,
     every: Duration,
@@ -16,10 +18,13 @@ pub struct Progress {
 }
 
 impl Progress {
-    /// A bar when stderr is a terminal, else a line every `every_s` seconds.
-    pub fn new(total: usize, every_s: f64) -> Self {
+    /// A bar when stderr is a terminal, else a line every `every_s` seconds; `first_step` is
+    /// where this process starts (0, or a resumed run's checkpoint step).
+    pub fn new(total: usize, first_step: usize, every_s: f64) -> Self {
         let bar = std::io::stderr().is_terminal().then(|| {
-            let bar = ProgressBar::new(total as u64);
+            let bar = ProgressBar::new(total as u64).with_position(first_step as u64);
+            // indicatif's rate and ETA count from here, not from step 0.
+            bar.reset_eta();
             bar.set_style(
                 ProgressStyle::with_template(
                     "{elapsed_precise} [{bar:30}] {pos}/{len} steps  {per_sec}  ETA {eta}  {msg}",
@@ -32,6 +37,7 @@ impl Progress {
         Self {
             bar,
             total,
+            first_step,
             start: Instant::now(),
             last_line: Instant::now(),
             every: Duration::from_secs_f64(every_s),
@@ -46,17 +52,8 @@ impl Progress {
             None if self.last_line.elapsed() >= self.every => {
                 self.last_line = Instant::now();
                 let secs = self.start.elapsed().as_secs_f64();
-                let rate = step as f64 / secs.max(1e-9);
-                let eta = (self.total.saturating_sub(step)) as f64 / rate.max(1e-9);
-                let eval = self
-                    .latest_eval
-                    .map(|(m, s)| format!("  last eval {m:.1} ± {s:.1}"))
-                    .unwrap_or_default();
-                self.line(&format!(
-                    "step {step}/{} ({:.0} %)  {rate:.0} steps/s  ETA {eta:.0} s{eval}",
-                    self.total,
-                    100.0 * step as f64 / self.total as f64
-                ));
+                let text = progress_line(step, self.total, self.first_step, secs, self.latest_eval);
+                self.line(&text);
             }
             None => {}
         }
@@ -84,5 +81,42 @@ impl Progress {
         if let Some(bar) = &self.bar {
             bar.finish_and_clear();
         }
+    }
+}
+
+/// The periodic line: the rate counts the steps this process ran (`step - first_step`) in
+/// `secs`, so a resumed run does not credit the checkpoint's steps to this process.
+fn progress_line(
+    step: usize,
+    total: usize,
+    first_step: usize,
+    secs: f64,
+    latest_eval: Option<(f64, f64)>,
+) -> String {
+    let rate = step.saturating_sub(first_step) as f64 / secs.max(1e-9);
+    let eta = total.saturating_sub(step) as f64 / rate.max(1e-9);
+    let eval = latest_eval
+        .map(|(m, s)| format!("  last eval {m:.1} ± {s:.1}"))
+        .unwrap_or_default();
+    format!(
+        "step {step}/{total} ({:.0} %)  {rate:.0} steps/s  ETA {eta:.0} s{eval}",
+        100.0 * step as f64 / total as f64
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::progress_line;
+
+    #[test]
+    fn a_resumed_run_counts_its_rate_from_the_checkpoint_step() {
+        // 500 steps in 100 s after resuming at 22 500: 5 steps/s, 1500 s to go.
+        let line = progress_line(23_000, 30_000, 22_500, 100.0, Some((1418.4, 0.0)));
+        assert_eq!(
+            line,
+            "step 23000/30000 (77 %)  5 steps/s  ETA 1400 s  last eval 1418.4 ± 0.0"
+        );
+        let fresh = progress_line(500, 1000, 0, 100.0, None);
+        assert_eq!(fresh, "step 500/1000 (50 %)  5 steps/s  ETA 100 s");
     }
 }
