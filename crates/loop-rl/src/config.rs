@@ -67,6 +67,9 @@ pub struct RunConfig {
     pub threads: usize,
     /// Seconds between plain progress lines when the output is not a terminal.
     pub log_every_s: f64,
+    /// Also save the agent without its replay buffer at every evaluation, under
+    /// `policies/step-<N>/`: the policies `loop-rl dataset make` picks its behaviour policies from.
+    pub policy_snapshots: bool,
 }
 
 impl Default for RunConfig {
@@ -81,6 +84,7 @@ impl Default for RunConfig {
             checkpoint_every: 5_000,
             threads: 2,
             log_every_s: 10.0,
+            policy_snapshots: false,
         }
     }
 }

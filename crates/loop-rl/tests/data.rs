@@ -242,9 +242,15 @@ fn our_hdf5_and_npz_round_trip_with_metadata() {
         d.write(&path).unwrap();
         assert_eq!(Dataset::read(&path).unwrap(), d, "{name}");
     }
-    assert!(
-        !dir.path().join("out.hdf5.tmp").exists(),
-        "the temporary file is renamed into place"
+    let mut files: Vec<String> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    files.sort();
+    assert_eq!(
+        files,
+        ["out.hdf5", "out.npz"],
+        "temporary files are renamed into place"
     );
     let e = d
         .write(&dir.path().join("out.csv"))

@@ -133,6 +133,22 @@ impl SacAgent {
         })
     }
 
+    /// An action drawn from the stochastic policy (tanh of a Gaussian sample, scaled to the
+    /// bounds), from the agent's exploration stream: what SAC executes after `start_steps`, and what
+    /// a behaviour policy of `loop-rl dataset make` records.
+    pub fn sample_action(&mut self, obs: &[f64], action: &mut [f32]) -> Result<()> {
+        self.actor_forward(obs)?;
+        let a_dim = self.act_dim;
+        for (j, a) in action.iter_mut().enumerate() {
+            let mean = self.actor_out[j];
+            let log_std = self.actor_out[a_dim + j]
+                .clamp(loop_nn::actor::LOG_STD_MIN, loop_nn::actor::LOG_STD_MAX);
+            let eps: f32 = StandardNormal.sample(&mut self.state.act_rng);
+            *a = self.scale((mean + log_std.exp() * eps).tanh(), j);
+        }
+        Ok(())
+    }
+
     /// Stores a transition without learning from it (a planner without a value, e.g. PETS, keeps
     /// only the buffer).
     pub fn store(&mut self, t: &Transition<'_>) {
@@ -282,16 +298,7 @@ impl Agent for SacAgent {
             }
             return Ok(());
         }
-        self.actor_forward(obs)?;
-        let a_dim = self.act_dim;
-        for (j, a) in action.iter_mut().enumerate() {
-            let mean = self.actor_out[j];
-            let log_std = self.actor_out[a_dim + j]
-                .clamp(loop_nn::actor::LOG_STD_MIN, loop_nn::actor::LOG_STD_MAX);
-            let eps: f32 = StandardNormal.sample(&mut self.state.act_rng);
-            *a = self.scale((mean + log_std.exp() * eps).tanh(), j);
-        }
-        Ok(())
+        self.sample_action(obs, action)
     }
 
     fn act_eval(&mut self, obs: &[f64], _new: bool, action: &mut [f32]) -> Result<()> {

@@ -292,10 +292,8 @@ fn minari_meta(file: &File, path: &Path) -> DatasetMeta {
 /// of it as JSON in `loop_rl_metadata`, plus `env_id`, `kind`, `ref_min_score`, `ref_max_score`).
 pub fn write_d4rl(data: &Dataset, path: &Path) -> Result<()> {
     let err = h5err(path, "writing");
-    // Write beside the destination, then rename: an interrupted write leaves no half file.
-    let tmp = path.with_extension("hdf5.tmp");
     {
-        let file = File::create(&tmp).map_err(&err)?;
+        let file = File::create(path).map_err(&err)?;
         let n = data.len();
         let put2 = |name: &str, values: &[f32], dim: usize| -> Result<()> {
             file.new_dataset::<f32>()
@@ -348,8 +346,5 @@ pub fn write_d4rl(data: &Dataset, path: &Path) -> Result<()> {
             }
         }
     }
-    std::fs::rename(&tmp, path).map_err(|source| Error::Io {
-        path: path.to_path_buf(),
-        source,
-    })
+    Ok(())
 }

@@ -9,6 +9,7 @@
 
 #[cfg(feature = "hdf5")]
 pub mod hdf5;
+pub mod make;
 pub mod npz;
 pub mod score;
 pub mod transitions;
@@ -326,14 +327,29 @@ impl Dataset {
                 source,
             })?;
         }
-        match path.extension().and_then(|e| e.to_str()) {
-            Some("hdf5" | "h5") => write_hdf5(self, path),
-            Some("npz") => npz::write(self, path),
-            _ => Err(Error::Input(format!(
-                "{}: name the output `.hdf5` (D4RL layout) or `.npz`",
-                path.display()
-            ))),
-        }
+        let write: fn(&Dataset, &Path) -> Result<()> =
+            match path.extension().and_then(|e| e.to_str()) {
+                Some("hdf5" | "h5") => write_hdf5,
+                Some("npz") => npz::write,
+                _ => {
+                    return Err(Error::Input(format!(
+                        "{}: name the output `.hdf5` (D4RL layout) or `.npz`",
+                        path.display()
+                    )));
+                }
+            };
+        // Written beside the destination and renamed into place: an interruption leaves either
+        // the old file or the new one, never half a file.
+        let name = path
+            .file_name()
+            .and_then(|n| n.to_str())
+            .unwrap_or("dataset");
+        let tmp = path.with_file_name(format!(".{name}.tmp"));
+        write(self, &tmp)?;
+        std::fs::rename(&tmp, path).map_err(|source| Error::Io {
+            path: path.to_path_buf(),
+            source,
+        })
     }
 
     /// The reference scores to normalise returns with: the file's own (measured on the same task
@@ -343,7 +359,7 @@ impl Dataset {
             return Some(ReferenceScores {
                 min,
                 max,
-                source: "the dataset's own (random and expert returns on its task)".into(),
+                source: "measured on this task version when the dataset was made".into(),
             });
         }
         self.meta.env_id.as_deref().and_then(score::d4rl_reference)

@@ -124,7 +124,7 @@ pub fn open_loop_mse(
 /// training summary and returns it. The kernels run on rayon's global pool (the binary sizes it
 /// from `run.threads`).
 pub fn fit_command(data: &Path, out: &Path, config: &Config) -> Result<FitReport> {
-    let set = TransitionData::read(data)?;
+    let set = crate::data::read_transitions(data, crate::data::NextObs::Auto)?;
     let seeds = Seeds::new(config.run.seed);
     let cfg = config.model.clone();
     let mut model =
@@ -173,7 +173,7 @@ pub const EVAL_HORIZONS: [usize; 3] = [1, 3, 10];
 /// observation for k = 1, 3, 10, each with the "no change" predictor for scale.
 pub fn eval_command(model_dir: &Path, data: &Path) -> Result<()> {
     let model = DynamicsModel::load(model_dir)?;
-    let set = TransitionData::read(data)?;
+    let set = crate::data::read_transitions(data, crate::data::NextObs::Auto)?;
     if set.obs_dim != model.obs_dim() || set.act_dim != model.act_dim() {
         return Err(Error::Input(format!(
             "{}: obs_dim {} and act_dim {}, but the model in {} was trained for obs_dim {} and act_dim {}",

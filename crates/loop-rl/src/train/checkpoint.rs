@@ -41,20 +41,12 @@ pub fn write(
     state: &LoopState,
     save_agent: impl FnOnce(&Path) -> Result<()>,
 ) -> Result<PathBuf> {
+    let dest = write_snapshot(checkpoints, state.step, |tmp| {
+        let json = serde_json::to_string(state).expect("loop state serialises");
+        std::fs::write(tmp.join("loop.json"), json).at(tmp.join("loop.json"))?;
+        save_agent(tmp)
+    })?;
     let name = format!("step-{:09}", state.step);
-    let tmp = checkpoints.join(format!(".tmp-{name}"));
-    let dest = checkpoints.join(&name);
-    if tmp.exists() {
-        std::fs::remove_dir_all(&tmp).at(&tmp)?;
-    }
-    std::fs::create_dir_all(&tmp).at(&tmp)?;
-    let json = serde_json::to_string(state).expect("loop state serialises");
-    std::fs::write(tmp.join("loop.json"), json).at(tmp.join("loop.json"))?;
-    save_agent(&tmp)?;
-    if dest.exists() {
-        std::fs::remove_dir_all(&dest).at(&dest)?;
-    }
-    std::fs::rename(&tmp, &dest).at(&dest)?;
     let latest_tmp = checkpoints.join(".latest.tmp");
     std::fs::write(&latest_tmp, &name).at(&latest_tmp)?;
     std::fs::rename(&latest_tmp, checkpoints.join(LATEST)).at(checkpoints.join(LATEST))?;
@@ -70,6 +62,49 @@ pub fn write(
         }
     }
     Ok(dest)
+}
+
+/// Writes `dir/step-<N>/` through a temporary directory renamed into place (an interruption
+/// leaves no half snapshot); older snapshots stay. Returns the snapshot's path.
+pub fn write_snapshot(
+    dir: &Path,
+    step: usize,
+    save: impl FnOnce(&Path) -> Result<()>,
+) -> Result<PathBuf> {
+    let name = format!("step-{step:09}");
+    let tmp = dir.join(format!(".tmp-{name}"));
+    let dest = dir.join(&name);
+    if tmp.exists() {
+        std::fs::remove_dir_all(&tmp).at(&tmp)?;
+    }
+    std::fs::create_dir_all(&tmp).at(&tmp)?;
+    save(&tmp)?;
+    if dest.exists() {
+        std::fs::remove_dir_all(&dest).at(&dest)?;
+    }
+    std::fs::rename(&tmp, &dest).at(&dest)?;
+    Ok(dest)
+}
+
+/// The complete snapshots under `dir` (`step-<N>/`), by step.
+pub fn snapshots(dir: &Path) -> Result<Vec<(usize, PathBuf)>> {
+    let mut out = Vec::new();
+    if !dir.exists() {
+        return Ok(out);
+    }
+    for entry in std::fs::read_dir(dir).at(dir)? {
+        let path = entry.at(dir)?.path();
+        let step = path
+            .file_name()
+            .and_then(|n| n.to_str())
+            .and_then(|n| n.strip_prefix("step-"))
+            .and_then(|n| n.parse().ok());
+        if let (Some(step), true) = (step, path.is_dir()) {
+            out.push((step, path));
+        }
+    }
+    out.sort();
+    Ok(out)
 }
 
 /// The latest complete checkpoint of a run directory, with its loop state.

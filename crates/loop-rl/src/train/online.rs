@@ -50,6 +50,9 @@ pub struct Resume {
 }
 
 /// The task of `config.env`, with its time limit and the configured action repeat.
+/// The directory of a run's policy snapshots (`run.policy_snapshots`).
+pub const POLICIES: &str = "policies";
+
 pub fn build_env(config: &Config) -> Result<Box<dyn Env>> {
     let env = loop_envs::make(&config.env.id)?;
     Ok(if config.env.action_repeat > 1 {
@@ -211,6 +214,11 @@ pub fn train_online(
             }
             row.extend(&agent.take_metrics());
             metrics.write(&row).at(&metrics_path)?;
+            if config.run.policy_snapshots {
+                checkpoint::write_snapshot(&run.path.join(POLICIES), step, |dir| {
+                    agent.save(dir, false)
+                })?;
+            }
             progress.eval(step, result.mean_return(), result.std_return());
             summary.final_eval_return = Some(result.mean_return());
             summary.final_eval_std = Some(result.std_return());
