@@ -189,6 +189,9 @@ fn cmd_dataset_info(args: DatasetInfoArgs) -> anyhow::Result<()> {
             .unwrap_or_default();
         println!("  policy:       {name}: evaluation return {ret:.2}{steps}");
     }
+    if let Some(size) = m.size {
+        println!("  size:         {size} rows per behaviour policy requested");
+    }
     if let Some(seed) = m.seed {
         println!("  seed:         {seed}");
     }

@@ -228,6 +228,7 @@ fn sample_dataset() -> Dataset {
         ref_max_score: Some(11000.25),
         policy_returns: [("medium".to_string(), 4100.5)].into_iter().collect(),
         policy_steps: [("medium".to_string(), 60000)].into_iter().collect(),
+        size: Some(15),
         source: Some("test".into()),
     };
     d

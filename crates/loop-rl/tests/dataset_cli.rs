@@ -67,6 +67,7 @@ fn dataset_make_writes_every_kind_the_d4rl_way() {
         assert_eq!(m.env_id.as_deref(), Some("Pendulum-v1"), "{kind}");
         assert_eq!(m.kind.as_deref(), Some(kind));
         assert_eq!(m.seed, Some(0));
+        assert_eq!(m.size, Some(500));
         let (lo, hi) = (m.ref_min_score.unwrap(), m.ref_max_score.unwrap());
         assert!(lo < hi, "{kind}: random {lo} must be below expert {hi}");
         assert!(d.actions.iter().all(|a| (-2.0..=2.0).contains(a)), "{kind}");
@@ -178,6 +179,28 @@ fn dataset_bad_inputs_are_one_line_errors() {
     let o = make(&out, &["--env", "NoSuchTask-v0"]);
     assert_eq!(o.status.code(), Some(2));
     assert!(!String::from_utf8_lossy(&o.stderr).contains("panicked"));
+    // A --source (here the default one under --out) that is not a SAC run on this task.
+    let other = dir.path().join("other");
+    let source = other.join("sac-source-seed0");
+    let o = run(&[
+        "train",
+        "--algo",
+        "random",
+        "--env",
+        "Pendulum-v1",
+        "--steps",
+        "10",
+        "--out",
+        source.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = make(&other, &["--kind", "medium"]);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("is a random run on Pendulum-v1, not a SAC run"),
+        "{stderr}"
+    );
     let missing = dir.path().join("missing.hdf5");
     let o = run(&["dataset", "info", missing.to_str().unwrap()]);
     let stderr = String::from_utf8_lossy(&o.stderr);

@@ -23,6 +23,7 @@ use crate::config::Config;
 use crate::error::{Error, Result};
 use crate::report::metrics::read_columns;
 use crate::seeding::Seeds;
+use crate::train::RunDir;
 use crate::train::checkpoint;
 use crate::train::eval::evaluate;
 use crate::train::online::{POLICIES, build_env};
@@ -196,6 +197,18 @@ pub fn make(
     let env_id = env.spec().id.clone();
 
     let source = if spec.kinds.iter().any(|k| k.needs_sac()) {
+        if spec.source_run.join("config.toml").exists() {
+            let (_, existing) = RunDir::open(&spec.source_run)?;
+            if existing.env.id != config.env.id || existing.run.algo != "sac" {
+                return Err(Error::Input(format!(
+                    "{} is a {} run on {}, not a SAC run on {}; name another --source (or --out)",
+                    spec.source_run.display(),
+                    existing.run.algo,
+                    existing.env.id,
+                    config.env.id
+                )));
+            }
+        }
         if !source_finished(&spec.source_run, config.run.steps)? {
             log(&format!(
                 "training the SAC source run ({} steps) → {}",
@@ -234,6 +247,7 @@ pub fn make(
         env_id: Some(env_id.clone()),
         seed: Some(config.run.seed),
         ref_min_score: Some(random_ref),
+        size: Some(spec.size),
         source: Some(format!(
             "loop-rl {} dataset make (SAC source run {})",
             env!("CARGO_PKG_VERSION"),

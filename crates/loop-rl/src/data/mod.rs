@@ -43,6 +43,8 @@ pub struct DatasetMeta {
     pub policy_returns: BTreeMap<String, f64>,
     /// Environment steps of training behind each behaviour policy.
     pub policy_steps: BTreeMap<String, usize>,
+    /// Rows made per behaviour policy (`dataset make --size`; D4RL's datasets have 1M).
+    pub size: Option<usize>,
     /// Free-form provenance (tool version, command, source file).
     pub source: Option<String>,
 }
