@@ -156,6 +156,38 @@ impl TanhGaussian {
         })
     }
 
+    /// Log-density `[n]` of given actions `[n, A]` (in the bounds) under the policy at `obs`, in
+    /// the same convention as [`PolicySample::log_prob`] (density of the unit action, without the
+    /// constant `sum log(scale)`). Actions on the bounds are pulled `1e-6` inside, where `atanh`
+    /// is finite. Differentiable in the network's parameters: behaviour cloning and advantage-
+    /// weighted regression (CRR) maximise it.
+    pub fn log_prob_of(&self, obs: &Tensor, action: &Tensor) -> Result<Tensor> {
+        let a = self.act_dim;
+        let (n, ea) = action.dims2()?;
+        if ea != a || obs.dim(0)? != n {
+            return Err(Error::Config(format!(
+                "log_prob_of: observations {:?} and actions {:?} do not fit action dim {a}",
+                obs.dims(),
+                action.dims()
+            )));
+        }
+        let limit = 1.0 - 1e-6;
+        let unit = action
+            .broadcast_sub(&self.offset)?
+            .broadcast_div(&self.scale)?
+            .clamp(-limit, limit)?
+            .detach();
+        // atanh(x) = 0.5 ln((1 + x) / (1 - x))
+        let u = ((((&unit + 1.0)? / ((&unit * -1.0)? + 1.0)?)?.log()?) * 0.5)?;
+        let (mean, ls) = self.mean_log_std(obs)?;
+        let z = ((&u - &mean)? / ls.exp()?)?;
+        let gauss = ((z.sqr()? * -0.5)? - &ls)?;
+        let gauss = (gauss.sum(1)? - (a as f64 * 0.5 * (2.0 * std::f64::consts::PI).ln()))?;
+        let sp = crate::loss::softplus(&(&u * -2.0)?)?;
+        let corr = (((u.neg()? - sp)? + std::f64::consts::LN_2)? * 2.0)?;
+        Ok((gauss - corr.sum(1)?)?)
+    }
+
     /// The deterministic action `tanh(mean)`, scaled to the bounds.
     pub fn deterministic(&self, obs: &Tensor) -> Result<Tensor> {
         let out = self.net.forward_detached(&obs.detach())?;

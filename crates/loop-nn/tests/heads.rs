@@ -185,3 +185,31 @@ fn shape_errors_are_reported() {
     let mut rng = init_rng(1);
     assert!(TanhGaussian::new(2, &[4], &[1.0], &[0.0], &Device::Cpu, &mut rng).is_err());
 }
+
+#[test]
+fn log_prob_of_a_sampled_action_is_the_samples_log_prob() {
+    // Moderate log-stds keep tanh(u) away from ±1, where atanh loses precision in f32.
+    let low = [-2.0f32, 0.0];
+    let high = [2.0f32, 1.0];
+    let mut rng = init_rng(4);
+    let actor = TanhGaussian::new(3, &[32], &low, &high, &Device::Cpu, &mut rng).unwrap();
+    let obs = randn(&[64, 3], 5);
+    let eps = (randn(&[64, 2], 6) * 0.5).unwrap();
+    let s = actor.sample(&obs, &eps).unwrap();
+    let lp = flat(&actor.log_prob_of(&obs, &s.action.detach()).unwrap());
+    let expected = flat(&s.log_prob);
+    for (r, (a, b)) in lp.iter().zip(&expected).enumerate() {
+        assert!(
+            (a - b).abs() < 2e-3 * (1.0 + b.abs()),
+            "row {r}: log_prob_of {a} vs the sample's {b}"
+        );
+    }
+    // Actions on the bounds stay finite.
+    let edge = Tensor::from_vec(vec![-2.0f32, 1.0], (1, 2), &Device::Cpu).unwrap();
+    let lp = flat(
+        &actor
+            .log_prob_of(&obs.narrow(0, 0, 1).unwrap(), &edge)
+            .unwrap(),
+    );
+    assert!(lp[0].is_finite(), "{lp:?}");
+}

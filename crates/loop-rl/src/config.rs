@@ -40,6 +40,8 @@ pub struct Config {
     pub model: ModelConfig,
     pub planner: PlannerConfig,
     pub safe: SafeConfig,
+    pub offline: OfflineConfig,
+    pub crr: CrrConfig,
 }
 
 /// The run's schedule.
@@ -159,6 +161,73 @@ impl Default for SacConfig {
             target_entropy_scale: 1.0,
             start_steps: 1_000,
             updates_per_step: 1.0,
+        }
+    }
+}
+
+/// Offline training (spec §2.6): the fixed dataset. `run.steps` counts gradient steps and
+/// `run.eval_every` gradient steps between evaluations.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct OfflineConfig {
+    /// The dataset (D4RL .hdf5, Minari directory, .npz; `loop-rl dataset make` writes them).
+    pub dataset: String,
+    /// Next observation of a transition: `auto` (the file's next_observations when present) or
+    /// `shifted` (observations[i + 1], D4RL's qlearning_dataset bit for bit).
+    pub next_obs: String,
+}
+
+impl Default for OfflineConfig {
+    fn default() -> Self {
+        Self {
+            dataset: String::new(),
+            next_obs: "auto".into(),
+        }
+    }
+}
+
+/// Critic-regularised regression (Wang et al. 2020): a TD critic and an actor trained by
+/// advantage-weighted regression on the dataset's actions. Defaults follow d3rlpy's CRR
+/// (learning rates 3e-4, β 1, 4 action samples, weights capped at 20), with SAC's network sizes,
+/// batch and soft target updates.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CrrConfig {
+    /// Hidden widths of the actor MLP (ReLU, tanh-Gaussian head).
+    pub actor_hidden: Vec<usize>,
+    /// Hidden widths of each of the twin critics (ReLU).
+    pub critic_hidden: Vec<usize>,
+    pub actor_lr: f64,
+    pub critic_lr: f64,
+    pub batch_size: usize,
+    /// γ, the discount.
+    pub gamma: f64,
+    /// τ, the polyak factor of the target critics.
+    pub tau: f64,
+    /// `exp`: w = min(exp(A/β), max_weight); `binary`: w = 1[A > 0].
+    pub weight: String,
+    /// β of the exponential weights.
+    pub beta: f64,
+    /// Cap of the exponential weights.
+    pub max_weight: f64,
+    /// m: policy samples whose mean Q is the baseline of the advantage A(s, a) = Q(s, a) − mean Q(s, a').
+    pub action_samples: usize,
+}
+
+impl Default for CrrConfig {
+    fn default() -> Self {
+        Self {
+            actor_hidden: vec![256, 256],
+            critic_hidden: vec![256, 256],
+            actor_lr: 3e-4,
+            critic_lr: 3e-4,
+            batch_size: 256,
+            gamma: 0.99,
+            tau: 0.005,
+            weight: "exp".into(),
+            beta: 1.0,
+            max_weight: 20.0,
+            action_samples: 4,
         }
     }
 }
@@ -364,7 +433,10 @@ impl Default for SafeConfig {
 }
 
 /// The algorithms `run.algo` accepts.
-pub const ALGOS: &[&str] = &["random", "sac", "loop-sac", "sac-evalloop", "pets"];
+pub const ALGOS: &[&str] = &["random", "sac", "loop-sac", "sac-evalloop", "pets", "crr"];
+
+/// The algorithms that learn from `offline.dataset` instead of interacting.
+pub const OFFLINE_ALGOS: &[&str] = &["crr"];
 
 /// Named partial configs: (name, what it is, TOML).
 pub const PRESETS: &[(&str, &str, &str)] = &[
@@ -661,6 +733,8 @@ impl Config {
             ("run.threads", r.threads),
             ("env.action_repeat", self.env.action_repeat),
             ("sac.batch_size", self.sac.batch_size),
+            ("crr.batch_size", self.crr.batch_size),
+            ("crr.action_samples", self.crr.action_samples),
             ("sac.buffer_size", self.sac.buffer_size),
             ("model.ensemble_size", self.model.ensemble_size),
             ("model.elites", self.model.elites),
@@ -692,6 +766,27 @@ impl Config {
                 self.model.hidden.len(),
                 self.model.hidden.len() + 1,
                 self.model.weight_decay.len()
+            ));
+        }
+        if self.crr.weight != "exp" && self.crr.weight != "binary" {
+            return bad(format!(
+                "crr.weight = `{}`: use `exp` (min(exp(A/β), max_weight)) or `binary` (1[A > 0])",
+                self.crr.weight
+            ));
+        }
+        if !(self.crr.beta > 0.0 && self.crr.max_weight > 0.0) {
+            return bad("crr.beta and crr.max_weight must be positive".into());
+        }
+        if self.offline.next_obs != "auto" && self.offline.next_obs != "shifted" {
+            return bad(format!(
+                "offline.next_obs = `{}`: use `auto` or `shifted`",
+                self.offline.next_obs
+            ));
+        }
+        if OFFLINE_ALGOS.contains(&r.algo.as_str()) && self.offline.dataset.is_empty() {
+            return bad(format!(
+                "run.algo = `{}` learns from a dataset: pass --dataset FILE (offline.dataset)",
+                r.algo
             ));
         }
         if self.model.logvar_min >= self.model.logvar_max {

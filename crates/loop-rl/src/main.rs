@@ -433,13 +433,17 @@ struct ConfigArgs {
 
 #[derive(Args)]
 struct TrainArgs {
-    /// Algorithm (run.algo): `sac` or `random`.
+    /// Algorithm (run.algo): `loop-sac`, `sac`, `sac-evalloop`, `pets`, `random`; offline: `crr`.
     #[arg(long)]
     algo: Option<String>,
-    /// Task id (env.id), e.g. Pendulum-v1 (`loop-rl env list`).
+    /// Task id (env.id), e.g. Pendulum-v1 (`loop-rl env list`); offline, default: the dataset's.
     #[arg(long)]
     env: Option<String>,
-    /// Environment steps (run.steps); with --resume, the new total.
+    /// The dataset of an offline algorithm (offline.dataset): D4RL .hdf5, Minari directory, .npz.
+    #[arg(long, value_name = "FILE", conflicts_with = "resume")]
+    dataset: Option<PathBuf>,
+    /// Environment steps (run.steps; gradient steps for offline algorithms); with --resume, the
+    /// new total.
     #[arg(long)]
     steps: Option<usize>,
     /// Master seed (run.seed).
@@ -599,10 +603,28 @@ fn cmd_train(args: TrainArgs) -> anyhow::Result<()> {
             if let Some(seed) = args.seed {
                 flags.push(("run.seed", (seed as i64).into()));
             }
+            if let Some(path) = &args.dataset {
+                // Absolute, so that `--resume` finds it from any directory.
+                let absolute = std::fs::canonicalize(path).unwrap_or_else(|_| path.clone());
+                flags.push(("offline.dataset", absolute.display().to_string().into()));
+                // The task defaults to the one the dataset records.
+                if args.env.is_none() {
+                    let meta = loop_rl::data::Dataset::read(path)?.meta;
+                    match meta.env_id {
+                        Some(id) => flags.push(("env.id", id.into())),
+                        None => bail!("{} does not record its task; pass --env ID", path.display()),
+                    }
+                }
+            }
             let config = resolve(&args.config, &flags)?;
             // Build the task and the agent first: bad input fails before anything is written.
             let env = build_env(&config)?;
-            agents::build(&config, env.as_ref())?;
+            if is_offline(&config) {
+                let agent = agents::build_offline(&config, env.as_ref())?;
+                agent.check_data(&train::load_dataset(&config)?.0)?;
+            } else {
+                agents::build(&config, env.as_ref())?;
+            }
             let out = args
                 .out
                 .clone()
@@ -614,8 +636,6 @@ fn cmd_train(args: TrainArgs) -> anyhow::Result<()> {
     set_threads(config.run.threads)?;
     let env = build_env(&config)?;
     let spec = env.spec().clone();
-    let mut agent = agents::build(&config, env.as_ref())?;
-    drop(env);
     init_log(&run.log_file())?;
     // First Ctrl-C: stop at the next step boundary and checkpoint; second: exit now.
     ctrlc::set_handler(|| {
@@ -626,7 +646,24 @@ fn cmd_train(args: TrainArgs) -> anyhow::Result<()> {
     })
     .context("installing the Ctrl-C handler")?;
 
-    let summary = train_online(&config, agent.as_mut(), &run, resume, &train::INTERRUPTED)?;
+    let summary = if is_offline(&config) {
+        let mut agent = agents::build_offline(&config, env.as_ref())?;
+        drop(env);
+        let (data, refs) = train::load_dataset(&config)?;
+        train::train_offline(
+            &config,
+            agent.as_mut(),
+            &data,
+            refs.as_ref(),
+            &run,
+            resume,
+            &train::INTERRUPTED,
+        )?
+    } else {
+        let mut agent = agents::build(&config, env.as_ref())?;
+        drop(env);
+        train_online(&config, agent.as_mut(), &run, resume, &train::INTERRUPTED)?
+    };
     // A missing font must not cost the run its exit status: the metrics are already written.
     let plots = match plot::plot_run(&run.path, &spec.id, &config.run.algo, config.run.seed) {
         Ok(paths) => paths,
@@ -672,8 +709,6 @@ fn cmd_eval(args: EvalArgs) -> anyhow::Result<()> {
     let (checkpoint, state) = checkpoint::latest(&args.run)?;
     set_threads(config.run.threads)?;
     let mut env = build_env(&config)?;
-    let mut agent = agents::build(&config, env.as_ref())?;
-    agent.load(&checkpoint, false)?;
     let episodes = args.episodes.unwrap_or(config.run.eval_episodes);
     if episodes == 0 {
         bail!("--episodes must be at least 1");
@@ -681,6 +716,24 @@ fn cmd_eval(args: EvalArgs) -> anyhow::Result<()> {
     let seed = args
         .seed
         .unwrap_or_else(|| Seeds::new(config.run.seed).seed("eval"));
+    if is_offline(&config) {
+        let mut agent = agents::build_offline(&config, env.as_ref())?;
+        agent.load(&checkpoint)?;
+        let result = evaluate(env.as_mut(), episodes, seed, |o, _, a| agent.act_eval(o, a))?;
+        println!(
+            "{} on {} at gradient step {} ({}): return {:.2} ± {:.2} over {episodes} episodes, mean length {:.1}",
+            config.run.algo,
+            config.env.id,
+            state.step,
+            checkpoint.display(),
+            result.mean_return(),
+            result.std_return(),
+            result.mean_length()
+        );
+        return Ok(());
+    }
+    let mut agent = agents::build(&config, env.as_ref())?;
+    agent.load(&checkpoint, false)?;
     let result = evaluate(env.as_mut(), episodes, seed, |o, new, a| {
         agent.act_eval(o, new, a)
     })?;
@@ -706,6 +759,11 @@ fn cmd_eval(args: EvalArgs) -> anyhow::Result<()> {
         );
     }
     Ok(())
+}
+
+/// Whether the run's algorithm learns from a dataset (the offline loop).
+fn is_offline(config: &Config) -> bool {
+    loop_rl::config::OFFLINE_ALGOS.contains(&config.run.algo.as_str())
 }
 
 /// The numerical kernels run on rayon's global pool: size it once per process.

@@ -1,10 +1,12 @@
 //! Learners that act in the online loop. Each implements [`Agent`]; the loop in `train::online`
 //! is the same for all of them.
 
+pub mod crr;
 pub mod loop_sac;
 pub mod random;
 pub mod sac;
 
+pub use crr::CrrAgent;
 pub use loop_sac::{LoopMode, LoopSacAgent};
 pub use random::RandomAgent;
 pub use sac::SacAgent;
@@ -50,6 +52,40 @@ pub fn build(config: &Config, env: &dyn Env) -> Result<Box<dyn Agent>> {
             "run.algo `{other}` is not implemented"
         ))),
     }
+}
+
+/// The offline learner that `config.run.algo` names (`crr`), for this task.
+pub fn build_offline(config: &Config, env: &dyn Env) -> Result<Box<dyn OfflineAgent>> {
+    let seeds = Seeds::new(config.run.seed);
+    let spec = env.spec();
+    match config.run.algo.as_str() {
+        "crr" => Ok(Box::new(CrrAgent::new(
+            &config.crr,
+            spec.obs_dim(),
+            &spec.action_space,
+            &seeds,
+        )?)),
+        other => Err(Error::Input(format!(
+            "run.algo `{other}` is not an offline algorithm"
+        ))),
+    }
+}
+
+/// A learner of the offline loop: gradient steps on a fixed dataset, deterministic evaluation.
+pub trait OfflineAgent {
+    /// The columns this agent adds to `metrics.csv`.
+    fn metric_columns(&self) -> Vec<&'static str>;
+    /// Checks that the dataset fits this agent's task (dimensions, action bounds).
+    fn check_data(&self, data: &crate::data::TransitionData) -> Result<()>;
+    /// One gradient step on a minibatch of `data`.
+    fn update(&mut self, data: &crate::data::TransitionData) -> Result<()>;
+    /// The deterministic action for evaluation.
+    fn act_eval(&mut self, obs: &[f64], action: &mut [f32]) -> Result<()>;
+    /// Averages since the last call.
+    fn take_metrics(&mut self) -> Row;
+    /// Networks, optimiser moments and random streams.
+    fn save(&self, dir: &Path) -> Result<()>;
+    fn load(&mut self, dir: &Path) -> Result<()>;
 }
 
 /// One environment transition, as the agent sees it.

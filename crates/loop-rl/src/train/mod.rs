@@ -2,11 +2,13 @@
 
 pub mod checkpoint;
 pub mod eval;
+pub mod offline;
 pub mod online;
 pub mod progress;
 pub mod run_dir;
 
 pub use eval::{EvalResult, evaluate, evaluate_extras};
+pub use offline::{load_dataset, train_offline};
 pub use online::{Resume, Summary, build_env, train_online};
 pub use run_dir::RunDir;
 

@@ -27,9 +27,16 @@ pub const LOOP_COLUMNS: [&str; 4] = [
 ];
 
 /// Columns whose values depend on the machine's speed; everything else is a function of the seed.
-/// (`plan_ms`, `sac_ms`, `model_ms`: the planning agents' time per environment step.)
-pub const WALL_CLOCK_COLUMNS: [&str; 5] =
-    ["wall_s", "env_steps_per_s", "plan_ms", "sac_ms", "model_ms"];
+/// (`plan_ms`, `sac_ms`, `model_ms`: the planning agents' time per environment step;
+/// `updates_per_s`: the offline loop's gradient steps per second.)
+pub const WALL_CLOCK_COLUMNS: [&str; 6] = [
+    "wall_s",
+    "env_steps_per_s",
+    "plan_ms",
+    "sac_ms",
+    "model_ms",
+    "updates_per_s",
+];
 
 /// How a run ended.
 #[derive(Debug, Clone, PartialEq)]

@@ -1,0 +1,362 @@
+//! Critic-regularised regression (Wang et al. 2020; spec §2.6), the offline learner LOOP-CRR
+//! deploys: twin TD critics with polyak targets, bootstrapped on the policy's next action, and a
+//! tanh-Gaussian actor trained by advantage-weighted regression on the dataset's actions,
+//!
+//!   A(s, a) = Q(s, a) − (1/m) Σ_j Q(s, a_j),  a_j ~ π(·|s),
+//!   loss = −E[w(A) log π(a|s)],  w = 1[A > 0] (binary) or min(exp(A/β), max_weight) (exp),
+//!
+//! with Q the minimum of the twin critics.
+
+use std::path::Path;
+
+use loop_envs::BoxSpace;
+use loop_nn::{Adam, AdamConfig, Device, InferenceWorkspace, Params, TanhGaussian, Tensor, TwinQ};
+use rand::Rng;
+use rand_pcg::Pcg64;
+use serde::{Deserialize, Serialize};
+
+use super::OfflineAgent;
+use crate::buffer::Batch;
+use crate::config::CrrConfig;
+use crate::data::TransitionData;
+use crate::error::{Error, Result};
+use crate::report::Row;
+use crate::seeding::Seeds;
+use crate::train::checkpoint::{read_json, write_json};
+
+fn nn(e: impl std::fmt::Display) -> Error {
+    Error::Input(format!("network: {e}"))
+}
+
+/// The CRR weight of each advantage.
+pub fn crr_weights(advantages: &[f32], cfg: &CrrConfig) -> Vec<f32> {
+    match cfg.weight.as_str() {
+        "binary" => advantages
+            .iter()
+            .map(|&a| if a > 0.0 { 1.0 } else { 0.0 })
+            .collect(),
+        _ => advantages
+            .iter()
+            .map(|&a| ((a as f64 / cfg.beta).exp().min(cfg.max_weight)) as f32)
+            .collect(),
+    }
+}
+
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+struct Stats {
+    n: usize,
+    q_loss: f64,
+    pi_loss: f64,
+    q_mean: f64,
+    advantage: f64,
+    weight: f64,
+    positive: f64,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct CrrState {
+    sample_rng: Pcg64,
+    update_rng: Pcg64,
+    updates: u64,
+    stats: Stats,
+}
+
+pub struct CrrAgent {
+    cfg: CrrConfig,
+    gamma: f64,
+    low: Vec<f32>,
+    high: Vec<f32>,
+    obs_dim: usize,
+    act_dim: usize,
+    device: Device,
+    actor: TanhGaussian,
+    critics: TwinQ,
+    actor_opt: Adam,
+    critic_opt: Adam,
+    batch: Batch,
+    state: CrrState,
+    obs32: Vec<f32>,
+    actor_out: Vec<f32>,
+    ws: InferenceWorkspace,
+}
+
+impl CrrAgent {
+    pub fn new(
+        cfg: &CrrConfig,
+        obs_dim: usize,
+        action_space: &BoxSpace,
+        seeds: &Seeds,
+    ) -> Result<Self> {
+        let device = Device::Cpu;
+        let low: Vec<f32> = action_space.low.iter().map(|v| *v as f32).collect();
+        let high: Vec<f32> = action_space.high.iter().map(|v| *v as f32).collect();
+        let act_dim = low.len();
+        let mut init = seeds.rng("init");
+        let actor = TanhGaussian::new(obs_dim, &cfg.actor_hidden, &low, &high, &device, &mut init)
+            .map_err(nn)?;
+        let critics =
+            TwinQ::new(obs_dim + act_dim, &cfg.critic_hidden, &device, &mut init).map_err(nn)?;
+        let actor_opt =
+            Adam::plain(actor.params().vars(), AdamConfig::with_lr(cfg.actor_lr)).map_err(nn)?;
+        let critic_opt = Adam::plain(
+            critics.trainable().vars(),
+            AdamConfig::with_lr(cfg.critic_lr),
+        )
+        .map_err(nn)?;
+        Ok(Self {
+            gamma: cfg.gamma,
+            cfg: cfg.clone(),
+            low,
+            high,
+            obs_dim,
+            act_dim,
+            device,
+            actor,
+            critics,
+            actor_opt,
+            critic_opt,
+            batch: Batch::new(cfg.batch_size, obs_dim, act_dim),
+            state: CrrState {
+                sample_rng: seeds.rng("buffer"),
+                update_rng: seeds.rng("crr-update"),
+                updates: 0,
+                stats: Stats::default(),
+            },
+            obs32: vec![0.0; obs_dim],
+            actor_out: vec![0.0; 2 * act_dim],
+            ws: InferenceWorkspace::new(),
+        })
+    }
+
+    pub fn actor(&self) -> &TanhGaussian {
+        &self.actor
+    }
+
+    pub fn critics(&self) -> &TwinQ {
+        &self.critics
+    }
+
+    /// A uniform minibatch of `data` (with replacement).
+    fn sample(&mut self, data: &TransitionData) {
+        let (o, a) = (self.obs_dim, self.act_dim);
+        let n = data.len();
+        let b = &mut self.batch;
+        for i in 0..b.size {
+            let k = self.state.sample_rng.random_range(0..n);
+            b.obs[i * o..(i + 1) * o].copy_from_slice(&data.obs[k * o..(k + 1) * o]);
+            b.actions[i * a..(i + 1) * a].copy_from_slice(&data.actions[k * a..(k + 1) * a]);
+            b.rewards[i] = data.rewards[k];
+            b.next_obs[i * o..(i + 1) * o].copy_from_slice(&data.next_obs[k * o..(k + 1) * o]);
+            b.terminated[i] = if data.terminated[k] { 1.0 } else { 0.0 };
+        }
+    }
+
+    fn params(&self) -> Params {
+        let mut p = self.actor.params().prefixed("actor");
+        p.extend_prefixed("critics", &self.critics.params());
+        p
+    }
+}
+
+impl OfflineAgent for CrrAgent {
+    fn metric_columns(&self) -> Vec<&'static str> {
+        vec![
+            "q_loss",
+            "pi_loss",
+            "q_mean",
+            "advantage_mean",
+            "weight_mean",
+            "advantage_positive",
+            "updates",
+        ]
+    }
+
+    fn check_data(&self, data: &TransitionData) -> Result<()> {
+        if (data.obs_dim, data.act_dim) != (self.obs_dim, self.act_dim) {
+            return Err(Error::Input(format!(
+                "the dataset has obs/action dims {}/{} but the task has {}/{}; is it the dataset of this task?",
+                data.obs_dim, data.act_dim, self.obs_dim, self.act_dim
+            )));
+        }
+        if let Some(i) = (0..data.len() * self.act_dim).find(|&i| {
+            let j = i % self.act_dim;
+            !(self.low[j] - 1e-4..=self.high[j] + 1e-4).contains(&data.actions[i])
+        }) {
+            return Err(Error::Input(format!(
+                "dataset action {} of row {} is {}, outside the task's bounds [{}, {}]",
+                i % self.act_dim,
+                i / self.act_dim,
+                data.actions[i],
+                self.low[i % self.act_dim],
+                self.high[i % self.act_dim]
+            )));
+        }
+        Ok(())
+    }
+
+    fn update(&mut self, data: &TransitionData) -> Result<()> {
+        self.sample(data);
+        let (b, o, a) = (self.cfg.batch_size, self.obs_dim, self.act_dim);
+        let dev = &self.device;
+        let obs = Tensor::from_slice(&self.batch.obs, (b, o), dev).map_err(nn)?;
+        let act = Tensor::from_slice(&self.batch.actions, (b, a), dev).map_err(nn)?;
+        let rew = Tensor::from_slice(&self.batch.rewards, b, dev).map_err(nn)?;
+        let next = Tensor::from_slice(&self.batch.next_obs, (b, o), dev).map_err(nn)?;
+        let not_done: Vec<f32> = self.batch.terminated.iter().map(|t| 1.0 - t).collect();
+        let not_done = Tensor::from_vec(not_done, b, dev).map_err(nn)?;
+
+        // Critics: y = r + γ (1 − terminated) min Q'(s', a'), a' ~ π(·|s').
+        let eps = self
+            .actor
+            .noise(b, dev, &mut self.state.update_rng)
+            .map_err(nn)?;
+        let next_pi = self.actor.sample_detached(&next, &eps).map_err(nn)?;
+        let next_in = Tensor::cat(&[&next, &next_pi.action.detach()], 1).map_err(nn)?;
+        let q_next = self.critics.min_target(&next_in).map_err(nn)?;
+        let y = (rew + ((q_next * not_done).map_err(nn)? * self.gamma).map_err(nn)?)
+            .map_err(nn)?
+            .detach();
+        let data_in = Tensor::cat(&[&obs, &act], 1).map_err(nn)?;
+        let q = self.critics.forward(&data_in).map_err(nn)?;
+        let err = q.broadcast_sub(&y.unsqueeze(0).map_err(nn)?).map_err(nn)?;
+        let q_loss = err
+            .sqr()
+            .map_err(nn)?
+            .mean(1)
+            .map_err(nn)?
+            .sum_all()
+            .map_err(nn)?;
+        self.critic_opt.backward_step(&q_loss).map_err(nn)?;
+
+        // Advantage of the dataset's action over m policy samples, with the updated critics.
+        let m = self.cfg.action_samples;
+        let q_data = self.critics.min_detached(&data_in).map_err(nn)?;
+        let reps: Vec<&Tensor> = std::iter::repeat_n(&obs, m).collect();
+        let obs_m = Tensor::cat(&reps, 0).map_err(nn)?;
+        let eps = self
+            .actor
+            .noise(m * b, dev, &mut self.state.update_rng)
+            .map_err(nn)?;
+        let pi = self.actor.sample_detached(&obs_m, &eps).map_err(nn)?;
+        let pi_in = Tensor::cat(&[&obs_m, &pi.action.detach()], 1).map_err(nn)?;
+        let baseline = self
+            .critics
+            .min_detached(&pi_in)
+            .map_err(nn)?
+            .reshape((m, b))
+            .map_err(nn)?
+            .mean(0)
+            .map_err(nn)?;
+        let adv: Vec<f32> = (&q_data - &baseline).map_err(nn)?.to_vec1().map_err(nn)?;
+        let w = crr_weights(&adv, &self.cfg);
+        let w_mean = w.iter().map(|&x| x as f64).sum::<f64>() / b as f64;
+        let weights = Tensor::from_vec(w, b, dev).map_err(nn)?;
+
+        // Actor: weighted regression onto the dataset's actions.
+        let log_prob = self.actor.log_prob_of(&obs, &act).map_err(nn)?;
+        let pi_loss = (log_prob * weights)
+            .map_err(nn)?
+            .mean_all()
+            .map_err(nn)?
+            .neg()
+            .map_err(nn)?;
+        self.actor_opt.backward_step(&pi_loss).map_err(nn)?;
+        self.critics.update_target(self.cfg.tau).map_err(nn)?;
+
+        let s = &mut self.state.stats;
+        s.n += 1;
+        s.q_loss += q_loss.to_scalar::<f32>().map_err(nn)? as f64;
+        s.pi_loss += pi_loss.to_scalar::<f32>().map_err(nn)? as f64;
+        s.q_mean += q_data
+            .mean_all()
+            .map_err(nn)?
+            .to_scalar::<f32>()
+            .map_err(nn)? as f64;
+        s.advantage += adv.iter().map(|&x| x as f64).sum::<f64>() / b as f64;
+        s.positive += adv.iter().filter(|&&x| x > 0.0).count() as f64 / b as f64;
+        s.weight += w_mean;
+        self.state.updates += 1;
+        Ok(())
+    }
+
+    fn act_eval(&mut self, obs: &[f64], action: &mut [f32]) -> Result<()> {
+        for (d, s) in self.obs32.iter_mut().zip(obs) {
+            *d = *s as f32;
+        }
+        self.actor
+            .net()
+            .infer(&self.obs32, 1, &mut self.actor_out, &mut self.ws)
+            .map_err(nn)?;
+        for (j, a) in action.iter_mut().enumerate() {
+            let (lo, hi) = (self.low[j], self.high[j]);
+            *a = 0.5 * (hi - lo) * self.actor_out[j].tanh() + 0.5 * (hi + lo);
+        }
+        Ok(())
+    }
+
+    fn take_metrics(&mut self) -> Row {
+        let s = std::mem::take(&mut self.state.stats);
+        let mut row = Row::new();
+        row.set("updates", self.state.updates as f64);
+        if s.n > 0 {
+            let n = s.n as f64;
+            row.set("q_loss", s.q_loss / n)
+                .set("pi_loss", s.pi_loss / n)
+                .set("q_mean", s.q_mean / n)
+                .set("advantage_mean", s.advantage / n)
+                .set("weight_mean", s.weight / n)
+                .set("advantage_positive", s.positive / n);
+        }
+        row
+    }
+
+    fn save(&self, dir: &Path) -> Result<()> {
+        self.params()
+            .save(dir.join("crr.safetensors"))
+            .map_err(nn)?;
+        self.actor_opt
+            .save(dir.join("crr_actor_adam.safetensors"))
+            .map_err(nn)?;
+        self.critic_opt
+            .save(dir.join("crr_critic_adam.safetensors"))
+            .map_err(nn)?;
+        write_json(&dir.join("crr_state.json"), &self.state)
+    }
+
+    fn load(&mut self, dir: &Path) -> Result<()> {
+        self.params()
+            .load(dir.join("crr.safetensors"))
+            .map_err(nn)?;
+        self.actor_opt
+            .load(dir.join("crr_actor_adam.safetensors"))
+            .map_err(nn)?;
+        self.critic_opt
+            .load(dir.join("crr_critic_adam.safetensors"))
+            .map_err(nn)?;
+        self.state = read_json(&dir.join("crr_state.json"))?;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn binary_and_exponential_weights() {
+        let adv = [-1.0f32, 0.0, 0.5, 10.0];
+        let mut cfg = CrrConfig {
+            weight: "binary".into(),
+            ..CrrConfig::default()
+        };
+        assert_eq!(crr_weights(&adv, &cfg), vec![0.0, 0.0, 1.0, 1.0]);
+        cfg.weight = "exp".into();
+        cfg.beta = 2.0;
+        let w = crr_weights(&adv, &cfg);
+        assert!((w[0] - (-0.5f32).exp()).abs() < 1e-6);
+        assert_eq!(w[1], 1.0);
+        assert!((w[2] - 0.25f32.exp()).abs() < 1e-6);
+        // exp(10 / 2) = 148 is capped at max_weight.
+        assert_eq!(w[3], 20.0);
+    }
+}

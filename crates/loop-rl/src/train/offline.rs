@@ -1,0 +1,160 @@
+//! The offline loop: gradient steps of an offline learner on a fixed dataset, with deterministic
+//! evaluations on the task every `run.eval_every` gradient steps (return and normalised score)
+//! and checkpoints every `run.checkpoint_every` — the same run directory, metrics and resume
+//! rules as the online loop (the dataset is read again from `offline.dataset` on resume).
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
+use super::checkpoint::{self, LoopState};
+use super::eval::evaluate;
+use super::online::{Resume, Summary, build_env};
+use super::progress::Progress;
+use super::run_dir::RunDir;
+use crate::agents::OfflineAgent;
+use crate::config::Config;
+use crate::data::{NextObs, ReferenceScores, TransitionData, normalised_score};
+use crate::error::{IoContext, Result};
+use crate::report::{MetricsWriter, Row};
+use crate::seeding::Seeds;
+
+/// The columns the offline loop writes after the leading four.
+pub const OFFLINE_COLUMNS: [&str; 4] = [
+    "eval_score",
+    "eval_episode_length",
+    "updates_per_s",
+    "dataset_transitions",
+];
+
+/// The dataset of `config.offline` as Q-learning transitions, with its reference scores (none
+/// for a transitions `.npz`).
+pub fn load_dataset(config: &Config) -> Result<(TransitionData, Option<ReferenceScores>)> {
+    let path = std::path::Path::new(&config.offline.dataset);
+    let next: NextObs = config.offline.next_obs.parse()?;
+    if path.extension().is_some_and(|e| e == "npz")
+        && crate::data::npz::is_transitions_layout(path)?
+    {
+        return Ok((TransitionData::read(path)?, None));
+    }
+    let dataset = crate::data::Dataset::read(path)?;
+    Ok((dataset.qlearning(next), dataset.reference_scores()))
+}
+
+/// Trains `agent` on `data` to `config.run.steps` gradient steps, logging into `run`.
+pub fn train_offline(
+    config: &Config,
+    agent: &mut dyn OfflineAgent,
+    data: &TransitionData,
+    refs: Option<&ReferenceScores>,
+    run: &RunDir,
+    resume: Option<Resume>,
+    stop: &AtomicBool,
+) -> Result<Summary> {
+    agent.check_data(data)?;
+    let seeds = Seeds::new(config.run.seed);
+    let eval_seed = seeds.seed("eval");
+    let mut eval_env = build_env(config)?;
+    let env_id = eval_env.spec().id.clone();
+    let mut columns: Vec<&str> = OFFLINE_COLUMNS.to_vec();
+    columns.extend(agent.metric_columns());
+    let tags = [("env", env_id.as_str())];
+    let metrics_path = run.path.join("metrics.csv");
+    let (mut state, mut metrics) = match resume {
+        None => (
+            LoopState::default(),
+            MetricsWriter::create(&run.path, &columns, &tags).at(&metrics_path)?,
+        ),
+        Some(r) => {
+            agent.load(&r.checkpoint)?;
+            let metrics = MetricsWriter::resume(&run.path, &columns, &tags, r.state.metrics_rows)
+                .at(&metrics_path)?;
+            (r.state, metrics)
+        }
+    };
+    let mut progress = Progress::new(config.run.steps, state.step, config.run.log_every_s);
+    progress.line(&format!(
+        "{} {} on {env_id} ({} transitions of {}) to {} gradient steps, seed {} → {}",
+        if state.step > 0 {
+            "resuming"
+        } else {
+            "training"
+        },
+        config.run.algo,
+        data.len(),
+        config.offline.dataset,
+        config.run.steps,
+        config.run.seed,
+        run.path.display()
+    ));
+    let start = Instant::now();
+    let wall_before = state.wall_s;
+    let mut update_time = 0.0;
+    let mut summary = Summary {
+        steps: state.step,
+        interrupted: false,
+        final_eval_return: None,
+        final_eval_std: None,
+        checkpoint: None,
+    };
+    let save = |state: &mut LoopState, agent: &dyn OfflineAgent, metrics: &MetricsWriter| {
+        state.metrics_rows = metrics.rows();
+        state.wall_s = wall_before + start.elapsed().as_secs_f64();
+        checkpoint::write(&run.checkpoints(), state, |dir| agent.save(dir))
+    };
+    while state.step < config.run.steps {
+        if stop.load(Ordering::SeqCst) {
+            summary.interrupted = true;
+            summary.checkpoint = Some(save(&mut state, agent, &metrics)?);
+            break;
+        }
+        let t0 = Instant::now();
+        agent.update(data)?;
+        update_time += t0.elapsed().as_secs_f64();
+        state.step += 1;
+        state.steps_since_eval += 1;
+        summary.steps = state.step;
+        let step = state.step;
+        if step % config.run.eval_every == 0 || step == config.run.steps {
+            let result = evaluate(
+                eval_env.as_mut(),
+                config.run.eval_episodes,
+                eval_seed,
+                |o, _, a| agent.act_eval(o, a),
+            )?;
+            let mut row = Row::new();
+            row.set("step", step as f64)
+                .set("eval_return", result.mean_return())
+                .set("eval_return_std", result.std_return())
+                .set("wall_s", wall_before + start.elapsed().as_secs_f64())
+                .set("eval_episode_length", result.mean_length())
+                .set(
+                    "updates_per_s",
+                    state.steps_since_eval as f64 / update_time.max(1e-9),
+                )
+                .set("dataset_transitions", data.len() as f64);
+            if let Some(r) = refs {
+                row.set("eval_score", normalised_score(result.mean_return(), r));
+            }
+            row.extend(&agent.take_metrics());
+            metrics.write(&row).at(&metrics_path)?;
+            progress.eval(step, result.mean_return(), result.std_return());
+            summary.final_eval_return = Some(result.mean_return());
+            summary.final_eval_std = Some(result.std_return());
+            state.steps_since_eval = 0;
+            update_time = 0.0;
+        }
+        if step % config.run.checkpoint_every == 0 || step == config.run.steps {
+            summary.checkpoint = Some(save(&mut state, agent, &metrics)?);
+        }
+        progress.tick(step);
+    }
+    progress.finish();
+    if summary.interrupted {
+        progress.line(&format!(
+            "interrupted after {} gradient steps; checkpoint saved, continue with `loop-rl train --resume {}`",
+            summary.steps,
+            run.path.display()
+        ));
+    }
+    Ok(summary)
+}
