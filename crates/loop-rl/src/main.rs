@@ -235,13 +235,7 @@ fn cmd_dataset_make(args: DatasetMakeArgs) -> anyhow::Result<()> {
     // Check the task before anything is written.
     build_env(&config)?;
     set_threads(config.run.threads)?;
-    ctrlc::set_handler(|| {
-        if train::stop_requested() {
-            std::process::exit(130);
-        }
-        train::request_stop();
-    })
-    .context("installing the Ctrl-C handler")?;
+    install_stop_handler()?;
     let made = make(
         &spec,
         |config, dir| {
@@ -567,6 +561,9 @@ fn resolve(args: &ConfigArgs, flags: &[(&str, toml::Value)]) -> anyhow::Result<C
 }
 
 fn cmd_train(args: TrainArgs) -> anyhow::Result<()> {
+    // An offline run's dataset, read once: checked before the run directory is written, then
+    // trained on (a resumed run reads it from its config below).
+    let mut dataset = None;
     let (config, run, resume) = match &args.resume {
         Some(dir) => {
             let (run, mut config) = RunDir::open(dir)?;
@@ -621,7 +618,9 @@ fn cmd_train(args: TrainArgs) -> anyhow::Result<()> {
             let env = build_env(&config)?;
             if is_offline(&config) {
                 let agent = agents::build_offline(&config, env.as_ref())?;
-                agent.check_data(&train::load_dataset(&config)?.0)?;
+                let loaded = train::load_dataset(&config)?;
+                agent.check_data(&loaded.0)?;
+                dataset = Some(loaded);
             } else {
                 agents::build(&config, env.as_ref())?;
             }
@@ -637,19 +636,15 @@ fn cmd_train(args: TrainArgs) -> anyhow::Result<()> {
     let env = build_env(&config)?;
     let spec = env.spec().clone();
     init_log(&run.log_file())?;
-    // First Ctrl-C: stop at the next step boundary and checkpoint; second: exit now.
-    ctrlc::set_handler(|| {
-        if train::stop_requested() {
-            std::process::exit(130);
-        }
-        train::request_stop();
-    })
-    .context("installing the Ctrl-C handler")?;
+    install_stop_handler()?;
 
     let summary = if is_offline(&config) {
         let mut agent = agents::build_offline(&config, env.as_ref())?;
         drop(env);
-        let (data, refs) = train::load_dataset(&config)?;
+        let (data, refs) = match dataset.take() {
+            Some(loaded) => loaded,
+            None => train::load_dataset(&config)?,
+        };
         train::train_offline(
             &config,
             agent.as_mut(),
@@ -716,31 +711,30 @@ fn cmd_eval(args: EvalArgs) -> anyhow::Result<()> {
     let seed = args
         .seed
         .unwrap_or_else(|| Seeds::new(config.run.seed).seed("eval"));
-    if is_offline(&config) {
+    // Offline learners have one deterministic policy; online agents may have extra ones.
+    let mut online = None;
+    let result = if is_offline(&config) {
         let mut agent = agents::build_offline(&config, env.as_ref())?;
         agent.load(&checkpoint)?;
-        let result = evaluate(env.as_mut(), episodes, seed, |o, _, a| agent.act_eval(o, a))?;
-        println!(
-            "{} on {} at gradient step {} ({}): return {:.2} ± {:.2} over {episodes} episodes, mean length {:.1}",
-            config.run.algo,
-            config.env.id,
-            state.step,
-            checkpoint.display(),
-            result.mean_return(),
-            result.std_return(),
-            result.mean_length()
-        );
-        return Ok(());
-    }
-    let mut agent = agents::build(&config, env.as_ref())?;
-    agent.load(&checkpoint, false)?;
-    let result = evaluate(env.as_mut(), episodes, seed, |o, new, a| {
-        agent.act_eval(o, new, a)
-    })?;
+        evaluate(env.as_mut(), episodes, seed, |o, _, a| agent.act_eval(o, a))?
+    } else {
+        let mut agent = agents::build(&config, env.as_ref())?;
+        agent.load(&checkpoint, false)?;
+        let result = evaluate(env.as_mut(), episodes, seed, |o, new, a| {
+            agent.act_eval(o, new, a)
+        })?;
+        online = Some(agent);
+        result
+    };
     println!(
-        "{} on {} at step {} ({}): return {:.2} ± {:.2} over {episodes} episodes, mean length {:.1}",
+        "{} on {} at {} {} ({}): return {:.2} ± {:.2} over {episodes} episodes, mean length {:.1}",
         config.run.algo,
         config.env.id,
+        if is_offline(&config) {
+            "gradient step"
+        } else {
+            "step"
+        },
         state.step,
         checkpoint.display(),
         result.mean_return(),
@@ -751,14 +745,27 @@ fn cmd_eval(args: EvalArgs) -> anyhow::Result<()> {
         println!("  episode {k}: return {r:.2}, length {l}");
     }
     // The agent's other policies on the same episodes (LOOP: the bare actor).
-    for (name, extra) in evaluate_extras(env.as_mut(), agent.as_mut(), episodes, seed)? {
-        println!(
-            "{name}: {:.2} ± {:.2} over {episodes} episodes",
-            extra.mean_return(),
-            extra.std_return()
-        );
+    if let Some(mut agent) = online {
+        for (name, extra) in evaluate_extras(env.as_mut(), agent.as_mut(), episodes, seed)? {
+            println!(
+                "{name}: {:.2} ± {:.2} over {episodes} episodes",
+                extra.mean_return(),
+                extra.std_return()
+            );
+        }
     }
     Ok(())
+}
+
+/// First Ctrl-C: stop at the next step boundary and checkpoint; second: exit now.
+fn install_stop_handler() -> anyhow::Result<()> {
+    ctrlc::set_handler(|| {
+        if train::stop_requested() {
+            std::process::exit(130);
+        }
+        train::request_stop();
+    })
+    .context("installing the Ctrl-C handler")
 }
 
 /// Whether the run's algorithm learns from a dataset (the offline loop).

@@ -15,7 +15,7 @@ use rand::Rng;
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 
-use super::OfflineAgent;
+use super::{OfflineAgent, nn};
 use crate::buffer::Batch;
 use crate::config::CrrConfig;
 use crate::data::TransitionData;
@@ -23,10 +23,6 @@ use crate::error::{Error, Result};
 use crate::report::Row;
 use crate::seeding::Seeds;
 use crate::train::checkpoint::{read_json, write_json};
-
-fn nn(e: impl std::fmt::Display) -> Error {
-    Error::Input(format!("network: {e}"))
-}
 
 /// The CRR weight of each advantage.
 pub fn crr_weights(advantages: &[f32], cfg: &CrrConfig) -> Vec<f32> {

@@ -19,6 +19,11 @@ use crate::report::Row;
 use crate::seeding::Seeds;
 use loop_envs::Env;
 
+/// A network error as this crate's error (the agents' candle and loop-nn calls).
+pub(crate) fn nn(e: impl std::fmt::Display) -> Error {
+    Error::Input(format!("network: {e}"))
+}
+
 /// The agent that `config.run.algo` names, for this task (its spec and, for the planners, its
 /// termination function).
 pub fn build(config: &Config, env: &dyn Env) -> Result<Box<dyn Agent>> {

@@ -14,17 +14,13 @@ use rand_distr::{Distribution, StandardNormal};
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 
-use super::{Agent, Transition};
+use super::{Agent, Transition, nn};
 use crate::buffer::{Batch, ReplayBuffer};
 use crate::config::SacConfig;
-use crate::error::{Error, Result};
+use crate::error::Result;
 use crate::report::Row;
 use crate::seeding::Seeds;
 use crate::train::checkpoint::{read_json, write_json};
-
-fn nn(e: impl std::fmt::Display) -> Error {
-    Error::Input(format!("network: {e}"))
-}
 
 /// Running means of the update statistics since the last evaluation.
 #[derive(Debug, Clone, Default, Serialize, Deserialize)]
