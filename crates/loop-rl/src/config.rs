@@ -42,6 +42,7 @@ pub struct Config {
     pub safe: SafeConfig,
     pub offline: OfflineConfig,
     pub crr: CrrConfig,
+    pub plas: PlasConfig,
 }
 
 /// The run's schedule.
@@ -175,6 +176,10 @@ pub struct OfflineConfig {
     /// Next observation of a transition: `auto` (the file's next_observations when present) or
     /// `shifted` (observations[i + 1], D4RL's qlearning_dataset bit for bit).
     pub next_obs: String,
+    /// LOOP offline (`loop-crr`, `loop-plas`): a model directory written by `loop-rl model fit`
+    /// to plan with. Empty: the run fits the ensemble on the dataset before its first gradient
+    /// step (Algorithm 2; the `model` section, to convergence by its early stopping).
+    pub model: String,
 }
 
 impl Default for OfflineConfig {
@@ -182,6 +187,66 @@ impl Default for OfflineConfig {
         Self {
             dataset: String::new(),
             next_obs: "auto".into(),
+            model: String::new(),
+        }
+    }
+}
+
+/// PLAS (Zhou et al. 2020): a conditional VAE of the dataset's actions, a deterministic policy in
+/// its latent space, TD3-style twin critics. Defaults are the PLAS authors' (their `main.py` and
+/// `algos.py`: VAE 750×750 with latent 2·|A| trained 500k steps at lr 1e-4 with KL weight 0.5,
+/// actor and critics 400×300, actor lr 1e-4, critic lr 1e-3, batch 100, λ = 0.75 soft clipped
+/// double Q, latent actions in ±2, no perturbation).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlasConfig {
+    /// Hidden widths of the VAE's encoder and of its decoder (ReLU).
+    pub vae_hidden: Vec<usize>,
+    /// Latent dimension as a multiple of the action dimension.
+    pub latent_factor: usize,
+    pub vae_lr: f64,
+    /// Weight of the KL term of the VAE loss (reconstruction MSE + this × KL).
+    pub kl_weight: f64,
+    /// Gradient steps that train the VAE alone before the policy learns; counted in `run.steps`.
+    pub vae_steps: usize,
+    /// Hidden widths of the latent policy (ReLU; output max_latent_action·tanh).
+    pub actor_hidden: Vec<usize>,
+    /// Hidden widths of each twin critic (ReLU).
+    pub critic_hidden: Vec<usize>,
+    pub actor_lr: f64,
+    pub critic_lr: f64,
+    pub batch_size: usize,
+    pub gamma: f64,
+    pub tau: f64,
+    /// λ of the critic target λ·min(Q1', Q2') + (1 − λ)·max(Q1', Q2').
+    pub lambda: f64,
+    /// Bound of the latent actions.
+    pub max_latent_action: f64,
+    /// Φ of the perturbation layer (a residual Φ·tanh(·) on the decoded action); 0 turns it off.
+    pub perturbation: f64,
+    /// Hidden widths of the perturbation network on [s, decoded action] (ReLU).
+    pub perturbation_hidden: Vec<usize>,
+}
+
+impl Default for PlasConfig {
+    fn default() -> Self {
+        Self {
+            vae_hidden: vec![750, 750],
+            latent_factor: 2,
+            vae_lr: 1e-4,
+            kl_weight: 0.5,
+            vae_steps: 500_000,
+            actor_hidden: vec![400, 300],
+            critic_hidden: vec![400, 300],
+            actor_lr: 1e-4,
+            critic_lr: 1e-3,
+            batch_size: 100,
+            gamma: 0.99,
+            tau: 0.005,
+            lambda: 0.75,
+            max_latent_action: 2.0,
+            perturbation: 0.0,
+            perturbation_hidden: vec![400, 300],
         }
     }
 }
@@ -330,6 +395,18 @@ pub enum ShiftFill {
     Zero,
 }
 
+/// Where ARC's actor noise σ (`planner.actor_noise_std`) enters the actor candidates.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ActorNoise {
+    /// The actor is rolled through the model noise-free and N(0, σ²) is added to the whole
+    /// action sequence afterwards (the authors' offline ARC, for which Table 4's σ was tuned).
+    Sequence,
+    /// Each step's actor action is perturbed before it is rolled through the model, so later
+    /// actions react to the perturbed states.
+    Rollout,
+}
+
 /// Which action ARC executes during training.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -383,6 +460,8 @@ pub struct PlannerConfig {
     pub cem_elites: usize,
     /// σ of the Gaussian noise added to actor candidates (offline ARC).
     pub actor_noise_std: f64,
+    /// Where that noise enters: `sequence` (the authors' code) or `rollout`.
+    pub actor_noise: ActorNoise,
 }
 
 impl Default for PlannerConfig {
@@ -406,6 +485,7 @@ impl Default for PlannerConfig {
             elites_only: true,
             cem_elites: 10,
             actor_noise_std: 0.0,
+            actor_noise: ActorNoise::Sequence,
         }
     }
 }
@@ -433,10 +513,103 @@ impl Default for SafeConfig {
 }
 
 /// The algorithms `run.algo` accepts.
-pub const ALGOS: &[&str] = &["random", "sac", "loop-sac", "sac-evalloop", "pets", "crr"];
+pub const ALGOS: &[&str] = &[
+    "random",
+    "sac",
+    "loop-sac",
+    "sac-evalloop",
+    "pets",
+    "crr",
+    "plas",
+    "loop-crr",
+    "loop-plas",
+];
 
 /// The algorithms that learn from `offline.dataset` instead of interacting.
-pub const OFFLINE_ALGOS: &[&str] = &["crr"];
+pub const OFFLINE_ALGOS: &[&str] = &["crr", "plas", "loop-crr", "loop-plas"];
+
+/// The offline algorithms that plan with ARC-offline (Algorithm 2) on top of a base learner.
+pub const OFFLINE_LOOP_ALGOS: &[&str] = &["loop-crr", "loop-plas"];
+
+/// Appendix C.3, Table 4: ARC-offline's settings per dataset, found by the authors' grid search.
+/// (base, task family, dataset kind, h, 1/η, β_pess, σ). The table lists 1/η, the factor of R in
+/// the authors' weights exp((1/η)(R − max R)); `planner.temperature` is η.
+pub const TABLE4: &[(&str, &str, &str, usize, f64, f64, f64)] = &[
+    ("crr", "hopper", "random", 2, 10.0, 0.5, 0.4),
+    ("crr", "halfcheetah", "random", 2, 0.01, 5.0, 0.4),
+    ("crr", "walker2d", "random", 4, 3.0, 0.0, 0.05),
+    ("crr", "hopper", "medium", 2, 3.0, 1.0, 0.01),
+    ("crr", "halfcheetah", "medium", 2, 0.01, 0.0, 0.01),
+    ("crr", "walker2d", "medium", 2, 0.1, 0.5, 0.05),
+    ("crr", "hopper", "medium-replay", 4, 0.03, 0.5, 0.01),
+    ("crr", "halfcheetah", "medium-replay", 2, 1.0, 0.5, 0.01),
+    ("crr", "walker2d", "medium-replay", 4, 1.0, 0.5, 0.1),
+    ("crr", "hopper", "medium-expert", 4, 0.1, 1.0, 0.05),
+    ("crr", "halfcheetah", "medium-expert", 2, 0.01, 5.0, 0.01),
+    ("crr", "walker2d", "medium-expert", 4, 0.01, 1.0, 0.01),
+    ("plas", "hopper", "random", 4, 3.0, 0.5, 0.4),
+    ("plas", "halfcheetah", "random", 2, 1.0, 0.0, 0.01),
+    ("plas", "walker2d", "random", 10, 10.0, 0.0, 0.05),
+    ("plas", "hopper", "medium", 2, 10.0, 0.5, 0.01),
+    ("plas", "halfcheetah", "medium", 2, 0.01, 1.0, 0.01),
+    ("plas", "walker2d", "medium", 4, 3.0, 0.0, 0.01),
+    ("plas", "hopper", "medium-replay", 2, 3.0, 1.0, 0.01),
+    ("plas", "halfcheetah", "medium-replay", 2, 0.03, 5.0, 0.01),
+    ("plas", "walker2d", "medium-replay", 4, 0.01, 0.5, 0.01),
+    ("plas", "hopper", "medium-expert", 4, 0.1, 5.0, 0.01),
+    ("plas", "halfcheetah", "medium-expert", 2, 0.01, 0.5, 0.05),
+    ("plas", "walker2d", "medium-expert", 2, 10.0, 1.0, 0.01),
+];
+
+/// ARC-offline without a Table 4 entry: Table 4's most common h, β_pess and σ, and η = 1.
+pub const ARC_OFFLINE_DEFAULT: (usize, f64, f64, f64) = (2, 1.0, 0.5, 0.01);
+
+/// The ARC-offline planner section (β = 1, one iteration) with horizon `h`, 1/η, β_pess and σ.
+pub fn arc_offline_toml(h: usize, inv_eta: f64, beta_pess: f64, sigma: f64) -> String {
+    format!(
+        "[planner]\nkind = \"arc\"\nactor_fraction = 1.0\niterations = 1\nhorizon = {h}\n\
+         temperature = {:?}\nbeta_pess = {beta_pess:?}\nactor_noise_std = {sigma:?}\n",
+        1.0 / inv_eta
+    )
+}
+
+/// The name of the Table 4 preset of `algo` (`loop-crr`, `loop-plas`) on a dataset of `kind` for
+/// task `env_id` (e.g. `loop-crr/hopper-medium`), when Table 4 has one.
+pub fn table4_preset(algo: &str, env_id: &str, kind: &str) -> Option<String> {
+    let base = algo.strip_prefix("loop-")?;
+    let family = env_id.split("-v").next()?.to_ascii_lowercase();
+    TABLE4
+        .iter()
+        .find(|(b, f, k, ..)| *b == base && *f == family && *k == kind)
+        .map(|(_, f, k, ..)| format!("loop-{base}/{f}-{k}"))
+}
+
+/// Every Table 4 preset: (name, description, TOML).
+pub fn table4_presets() -> Vec<(String, String, String)> {
+    TABLE4
+        .iter()
+        .map(|&(base, family, kind, h, inv_eta, bp, sigma)| {
+            (
+                format!("loop-{base}/{family}-{kind}"),
+                format!(
+                    "ARC-offline on LOOP-{} for {family}-{kind} (Table 4): h {h}, 1/η {inv_eta}, β_pess {bp}, σ {sigma}",
+                    base.to_ascii_uppercase()
+                ),
+                arc_offline_toml(h, inv_eta, bp, sigma),
+            )
+        })
+        .chain(std::iter::once({
+            let (h, inv_eta, bp, sigma) = ARC_OFFLINE_DEFAULT;
+            (
+                "arc-offline".to_string(),
+                format!(
+                    "ARC-offline (β = 1, one iteration) with h {h}, 1/η {inv_eta}, β_pess {bp}, σ {sigma}"
+                ),
+                arc_offline_toml(h, inv_eta, bp, sigma),
+            )
+        }))
+        .collect()
+}
 
 /// Named partial configs: (name, what it is, TOML).
 pub const PRESETS: &[(&str, &str, &str)] = &[
@@ -506,13 +679,22 @@ impl ConfigBuilder {
 
     /// Applies a named preset.
     pub fn preset(self, name: &str) -> Result<Self, ConfigError> {
-        let (_, _, text) = PRESETS.iter().find(|(n, _, _)| *n == name).ok_or_else(|| {
-            ConfigError::UnknownPreset {
-                name: name.to_string(),
-                known: PRESETS.iter().map(|(n, _, _)| n.to_string()).collect(),
-            }
-        })?;
-        self.toml_str(text)
+        let text = match PRESETS.iter().find(|(n, _, _)| *n == name) {
+            Some((_, _, text)) => text.to_string(),
+            None => table4_presets()
+                .into_iter()
+                .find(|(n, _, _)| n == name)
+                .map(|(_, _, text)| text)
+                .ok_or_else(|| ConfigError::UnknownPreset {
+                    name: name.to_string(),
+                    known: PRESETS
+                        .iter()
+                        .map(|(n, _, _)| n.to_string())
+                        .chain(table4_presets().into_iter().map(|(n, _, _)| n))
+                        .collect(),
+                })?,
+        };
+        self.toml_str(&text)
             .map_err(|e| ConfigError::Invalid(format!("preset `{name}`: {e}")))
     }
 
@@ -735,6 +917,8 @@ impl Config {
             ("sac.batch_size", self.sac.batch_size),
             ("crr.batch_size", self.crr.batch_size),
             ("crr.action_samples", self.crr.action_samples),
+            ("plas.batch_size", self.plas.batch_size),
+            ("plas.latent_factor", self.plas.latent_factor),
             ("sac.buffer_size", self.sac.buffer_size),
             ("model.ensemble_size", self.model.ensemble_size),
             ("model.elites", self.model.elites),
@@ -776,6 +960,57 @@ impl Config {
         }
         if !(self.crr.beta > 0.0 && self.crr.max_weight > 0.0) {
             return bad("crr.beta and crr.max_weight must be positive".into());
+        }
+        let p = &self.plas;
+        if ["plas", "loop-plas"].contains(&r.algo.as_str()) && p.vae_steps >= r.steps {
+            return bad(format!(
+                "PLAS trains its VAE alone for the first plas.vae_steps = {} of run.steps = {} gradient steps, which leaves none for the policy: raise --steps or lower plas.vae_steps",
+                p.vae_steps, r.steps
+            ));
+        }
+        for (key, v) in [
+            ("plas.vae_lr", p.vae_lr),
+            ("plas.actor_lr", p.actor_lr),
+            ("plas.critic_lr", p.critic_lr),
+            ("plas.max_latent_action", p.max_latent_action),
+            ("crr.actor_lr", self.crr.actor_lr),
+            ("crr.critic_lr", self.crr.critic_lr),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return bad(format!("{key} = {v} must be a positive number"));
+            }
+        }
+        for (key, v) in [
+            ("plas.kl_weight", p.kl_weight),
+            ("plas.perturbation", p.perturbation),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return bad(format!("{key} = {v} must be a non-negative number"));
+            }
+        }
+        for (key, v) in [
+            ("plas.gamma", p.gamma),
+            ("plas.tau", p.tau),
+            ("plas.lambda", p.lambda),
+            ("crr.gamma", self.crr.gamma),
+            ("crr.tau", self.crr.tau),
+        ] {
+            if !(0.0..=1.0).contains(&v) {
+                return bad(format!("{key} = {v} must lie in [0, 1]"));
+            }
+        }
+        if [
+            &p.vae_hidden,
+            &p.actor_hidden,
+            &p.critic_hidden,
+            &p.perturbation_hidden,
+            &self.crr.actor_hidden,
+            &self.crr.critic_hidden,
+        ]
+        .iter()
+        .any(|h| h.contains(&0))
+        {
+            return bad("hidden layer widths must be at least 1".into());
         }
         if self.offline.next_obs != "auto" && self.offline.next_obs != "shifted" {
             return bad(format!(
@@ -955,5 +1190,43 @@ mod tests {
             .set("model.hidden=[200, \"x\"]")
             .unwrap_err();
         assert!(err.to_string().contains("model.hidden"), "{err}");
+    }
+
+    #[test]
+    fn table4_presets_set_arc_offline_with_eta_the_reciprocal() {
+        assert_eq!(
+            table4_preset("loop-crr", "Hopper-v5", "medium").as_deref(),
+            Some("loop-crr/hopper-medium")
+        );
+        assert_eq!(table4_preset("loop-plas", "Pendulum-v1", "medium"), None);
+        assert_eq!(table4_preset("crr", "Hopper-v5", "medium"), None);
+        // Table 4, LOOP-CRR on hopper-medium: h 2, 1/η 3, β_pess 1, σ 0.01.
+        let c = ConfigBuilder::new()
+            .preset("loop-crr/hopper-medium")
+            .unwrap()
+            .build()
+            .unwrap();
+        let p = &c.planner;
+        assert_eq!((p.actor_fraction, p.iterations, p.horizon), (1.0, 1, 2));
+        assert!((p.temperature - 1.0 / 3.0).abs() < 1e-12);
+        assert_eq!((p.beta_pess, p.actor_noise_std), (1.0, 0.01));
+        assert_eq!(table4_presets().len(), TABLE4.len() + 1);
+        for (name, _, _) in table4_presets() {
+            ConfigBuilder::new().preset(&name).unwrap().build().unwrap();
+        }
+    }
+
+    #[test]
+    fn plas_needs_policy_steps_after_its_vae() {
+        let err = ConfigBuilder::new()
+            .set("run.algo=plas")
+            .unwrap()
+            .set("offline.dataset=x.hdf5")
+            .unwrap()
+            .set("run.steps=1000")
+            .unwrap()
+            .build()
+            .unwrap_err();
+        assert!(err.to_string().contains("plas.vae_steps = 500000"), "{err}");
     }
 }

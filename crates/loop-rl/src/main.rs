@@ -49,6 +49,114 @@ enum Command {
     /// Offline datasets: make them the D4RL way from our own SAC, or describe one.
     #[command(subcommand)]
     Dataset(DatasetCommand),
+    /// LOOP offline: sweep ARC-offline's settings on a trained run, or tabulate runs (Table 5).
+    #[command(subcommand)]
+    Offline(OfflineCommand),
+}
+
+#[derive(Subcommand)]
+enum OfflineCommand {
+    /// Evaluate a grid of ARC-offline settings (appendix C.3) on a trained loop-crr / loop-plas
+    /// run, a few validation episodes each; rank them and re-evaluate the best on the run's own
+    /// evaluation episodes.
+    Sweep(SweepArgs),
+    /// Base learner vs LOOP on top of it in normalised scores, per dataset and task, mean ± std
+    /// over seeds (the appendix's Table 5), from loop-crr / loop-plas run directories.
+    Table(OfflineTableArgs),
+}
+
+#[derive(Args)]
+struct SweepArgs {
+    /// The run directory (train --algo loop-crr or loop-plas).
+    run: PathBuf,
+    /// Horizons h.
+    #[arg(long, value_delimiter = ',', default_values_t = [2usize, 4, 10])]
+    horizon: Vec<usize>,
+    /// 1/η values (the factor of R in exp((1/η)(R − max R)), as Table 4 lists it).
+    #[arg(long, value_delimiter = ',', default_values_t = [0.01, 0.03, 0.1, 1.0, 3.0, 10.0])]
+    inv_eta: Vec<f64>,
+    /// β_pess values.
+    #[arg(long, value_delimiter = ',', default_values_t = [0.0, 0.5, 1.0, 5.0])]
+    beta_pess: Vec<f64>,
+    /// σ values of the actor noise.
+    #[arg(long, value_delimiter = ',', default_values_t = [0.01, 0.05, 0.1])]
+    sigma: Vec<f64>,
+    /// Validation episodes per setting (seeds apart from the run's evaluation seeds).
+    #[arg(long, default_value_t = 2)]
+    episodes: usize,
+    /// Output directory [default: RUN/sweep]; an existing sweep.csv there is continued.
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+}
+
+#[derive(Args)]
+struct OfflineTableArgs {
+    /// Run directories, or folders that contain them.
+    #[arg(required = true)]
+    runs: Vec<PathBuf>,
+    /// Also write offline_table.md and offline_table.csv into DIR.
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+}
+
+fn cmd_offline(command: OfflineCommand) -> anyhow::Result<()> {
+    match command {
+        OfflineCommand::Sweep(args) => {
+            set_threads(1)?;
+            install_stop_handler()?;
+            let grid = train::SweepGrid {
+                horizon: args.horizon,
+                inv_eta: args.inv_eta,
+                beta_pess: args.beta_pess,
+                sigma: args.sigma,
+            };
+            let s = train::offline_sweep(
+                &args.run,
+                &grid,
+                args.episodes,
+                args.out.as_deref(),
+                &train::INTERRUPTED,
+            )?;
+            println!("results: {}", s.csv.display());
+            if s.interrupted {
+                println!(
+                    "interrupted after {} settings; the same command continues the sweep",
+                    s.rows.len()
+                );
+                std::process::exit(130);
+            }
+            if let Some((best, loop_r, base_r)) = s.best_held_out {
+                println!(
+                    "best: h {} 1/η {} β_pess {} σ {} ({}); on the run's evaluation episodes LOOP {loop_r:.2}, base {base_r:.2}",
+                    best.horizon,
+                    best.inv_eta,
+                    best.beta_pess,
+                    best.sigma,
+                    best.flags()
+                );
+            }
+            if let Some(md) = &s.markdown {
+                println!("table: {}", md.display());
+            }
+            Ok(())
+        }
+        OfflineCommand::Table(args) => {
+            let results = loop_rl::report::offline::collect(&args.runs)?;
+            let (md, csv) = loop_rl::report::offline::table(&results);
+            print!("{md}");
+            if let Some(dir) = &args.out {
+                std::fs::create_dir_all(dir)
+                    .with_context(|| format!("creating {}", dir.display()))?;
+                for (name, text) in [("offline_table.md", &md), ("offline_table.csv", &csv)] {
+                    let path = dir.join(name);
+                    std::fs::write(&path, text)
+                        .with_context(|| format!("writing {}", path.display()))?;
+                    println!("wrote {}", path.display());
+                }
+            }
+            Ok(())
+        }
+    }
 }
 
 #[derive(Subcommand)]
@@ -600,20 +708,36 @@ fn cmd_train(args: TrainArgs) -> anyhow::Result<()> {
             if let Some(seed) = args.seed {
                 flags.push(("run.seed", (seed as i64).into()));
             }
+            let mut config_args = args.config.clone();
             if let Some(path) = &args.dataset {
                 // Absolute, so that `--resume` finds it from any directory.
                 let absolute = std::fs::canonicalize(path).unwrap_or_else(|_| path.clone());
                 flags.push(("offline.dataset", absolute.display().to_string().into()));
+                let meta = dataset_meta(path)?;
                 // The task defaults to the one the dataset records.
-                if args.env.is_none() {
-                    let meta = loop_rl::data::Dataset::read(path)?.meta;
-                    match meta.env_id {
-                        Some(id) => flags.push(("env.id", id.into())),
-                        None => bail!("{} does not record its task; pass --env ID", path.display()),
+                let env_id = match (&args.env, &meta.env_id) {
+                    (Some(id), _) | (None, Some(id)) => id.clone(),
+                    (None, None) => {
+                        bail!("{} does not record its task; pass --env ID", path.display())
                     }
+                };
+                if args.env.is_none() {
+                    flags.push(("env.id", env_id.clone().into()));
+                }
+                // LOOP offline without --preset: Table 4's settings for this dataset, else the
+                // generic ARC-offline ones.
+                let algo = args.algo.as_deref().unwrap_or_default();
+                if config_args.preset.is_none()
+                    && loop_rl::config::OFFLINE_LOOP_ALGOS.contains(&algo)
+                {
+                    let kind = meta.kind.as_deref().unwrap_or_default();
+                    let name = loop_rl::config::table4_preset(algo, &env_id, kind)
+                        .unwrap_or_else(|| "arc-offline".into());
+                    println!("planner preset: {name} (pass --preset to choose another)");
+                    config_args.preset = Some(name);
                 }
             }
-            let config = resolve(&args.config, &flags)?;
+            let config = resolve(&config_args, &flags)?;
             // Build the task and the agent first: bad input fails before anything is written.
             let env = build_env(&config)?;
             if is_offline(&config) {
@@ -699,6 +823,16 @@ fn cmd_train(args: TrainArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// A dataset's metadata (a transitions .npz has none).
+fn dataset_meta(path: &Path) -> anyhow::Result<loop_rl::data::DatasetMeta> {
+    if path.extension().is_some_and(|e| e == "npz")
+        && loop_rl::data::npz::is_transitions_layout(path)?
+    {
+        return Ok(loop_rl::data::DatasetMeta::default());
+    }
+    Ok(loop_rl::data::Dataset::read(path)?.meta)
+}
+
 fn cmd_eval(args: EvalArgs) -> anyhow::Result<()> {
     let (_run, config) = RunDir::open(&args.run)?;
     let (checkpoint, state) = checkpoint::latest(&args.run)?;
@@ -711,12 +845,17 @@ fn cmd_eval(args: EvalArgs) -> anyhow::Result<()> {
     let seed = args
         .seed
         .unwrap_or_else(|| Seeds::new(config.run.seed).seed("eval"));
-    // Offline learners have one deterministic policy; online agents may have extra ones.
+    // Both kinds of agent may have extra policies (LOOP: the bare actor, the base learner).
     let mut online = None;
+    let mut offline = None;
     let result = if is_offline(&config) {
         let mut agent = agents::build_offline(&config, env.as_ref())?;
         agent.load(&checkpoint)?;
-        evaluate(env.as_mut(), episodes, seed, |o, _, a| agent.act_eval(o, a))?
+        let result = evaluate(env.as_mut(), episodes, seed, |o, new, a| {
+            agent.act_eval(o, new, a)
+        })?;
+        offline = Some(agent);
+        result
     } else {
         let mut agent = agents::build(&config, env.as_ref())?;
         agent.load(&checkpoint, false)?;
@@ -745,14 +884,24 @@ fn cmd_eval(args: EvalArgs) -> anyhow::Result<()> {
         println!("  episode {k}: return {r:.2}, length {l}");
     }
     // The agent's other policies on the same episodes (LOOP: the bare actor).
+    let mut extras = Vec::new();
     if let Some(mut agent) = online {
-        for (name, extra) in evaluate_extras(env.as_mut(), agent.as_mut(), episodes, seed)? {
-            println!(
-                "{name}: {:.2} ± {:.2} over {episodes} episodes",
-                extra.mean_return(),
-                extra.std_return()
-            );
+        extras = evaluate_extras(env.as_mut(), agent.as_mut(), episodes, seed)?;
+    }
+    if let Some(mut agent) = offline {
+        for (which, name) in agent.extra_evaluations().into_iter().enumerate() {
+            let r = evaluate(env.as_mut(), episodes, seed, |o, new, a| {
+                agent.act_eval_extra(which, o, new, a)
+            })?;
+            extras.push((name, r));
         }
+    }
+    for (name, extra) in extras {
+        println!(
+            "{name}: {:.2} ± {:.2} over {episodes} episodes",
+            extra.mean_return(),
+            extra.std_return()
+        );
     }
     Ok(())
 }
@@ -861,7 +1010,10 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         }
         Command::Config(ConfigCommand::Presets) => {
             for (name, about, _) in PRESETS {
-                println!("{name:<18} {about}");
+                println!("{name:<30} {about}");
+            }
+            for (name, about, _) in loop_rl::config::table4_presets() {
+                println!("{name:<30} {about}");
             }
             Ok(())
         }
@@ -869,6 +1021,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Bench(BenchCommand::Plan(args)) => cmd_bench_plan(args),
         Command::Report(args) => cmd_report(args),
         Command::Dataset(command) => cmd_dataset(command),
+        Command::Offline(command) => cmd_offline(command),
     }
 }
 

@@ -17,9 +17,12 @@ use serde::{Deserialize, Serialize};
 
 use super::{OfflineAgent, nn};
 use crate::buffer::Batch;
-use crate::config::CrrConfig;
+use crate::config::{CrrConfig, TerminalQ};
 use crate::data::TransitionData;
 use crate::error::{Error, Result};
+use crate::plan::{
+    Actor as _, ActorWorkspace, CriticValue, CriticWorkspace, DeterministicActor, Value as _,
+};
 use crate::report::Row;
 use crate::seeding::Seeds;
 use crate::train::checkpoint::{read_json, write_json};
@@ -36,6 +39,36 @@ pub fn crr_weights(advantages: &[f32], cfg: &CrrConfig) -> Vec<f32> {
             .map(|&a| ((a as f64 / cfg.beta).exp().min(cfg.max_weight)) as f32)
             .collect(),
     }
+}
+
+/// Checks that `data` fits a task with `obs_dim` observations and actions in `[low, high]`.
+pub(crate) fn check_dataset(
+    data: &TransitionData,
+    obs_dim: usize,
+    low: &[f32],
+    high: &[f32],
+) -> Result<()> {
+    let act_dim = low.len();
+    if (data.obs_dim, data.act_dim) != (obs_dim, act_dim) {
+        return Err(Error::Input(format!(
+            "the dataset has obs/action dims {}/{} but the task has {obs_dim}/{act_dim}; is it the dataset of this task?",
+            data.obs_dim, data.act_dim
+        )));
+    }
+    if let Some(i) = (0..data.len() * act_dim).find(|&i| {
+        let j = i % act_dim;
+        !(low[j] - 1e-4..=high[j] + 1e-4).contains(&data.actions[i])
+    }) {
+        return Err(Error::Input(format!(
+            "dataset action {} of row {} is {}, outside the task's bounds [{}, {}]",
+            i % act_dim,
+            i / act_dim,
+            data.actions[i],
+            low[i % act_dim],
+            high[i % act_dim]
+        )));
+    }
+    Ok(())
 }
 
 #[derive(Debug, Clone, Default, Serialize, Deserialize)]
@@ -74,6 +107,8 @@ pub struct CrrAgent {
     obs32: Vec<f32>,
     actor_out: Vec<f32>,
     ws: InferenceWorkspace,
+    plan_actor_ws: ActorWorkspace,
+    plan_critic_ws: CriticWorkspace,
 }
 
 impl CrrAgent {
@@ -121,6 +156,8 @@ impl CrrAgent {
             obs32: vec![0.0; obs_dim],
             actor_out: vec![0.0; 2 * act_dim],
             ws: InferenceWorkspace::new(),
+            plan_actor_ws: ActorWorkspace::default(),
+            plan_critic_ws: CriticWorkspace::default(),
         })
     }
 
@@ -168,26 +205,7 @@ impl OfflineAgent for CrrAgent {
     }
 
     fn check_data(&self, data: &TransitionData) -> Result<()> {
-        if (data.obs_dim, data.act_dim) != (self.obs_dim, self.act_dim) {
-            return Err(Error::Input(format!(
-                "the dataset has obs/action dims {}/{} but the task has {}/{}; is it the dataset of this task?",
-                data.obs_dim, data.act_dim, self.obs_dim, self.act_dim
-            )));
-        }
-        if let Some(i) = (0..data.len() * self.act_dim).find(|&i| {
-            let j = i % self.act_dim;
-            !(self.low[j] - 1e-4..=self.high[j] + 1e-4).contains(&data.actions[i])
-        }) {
-            return Err(Error::Input(format!(
-                "dataset action {} of row {} is {}, outside the task's bounds [{}, {}]",
-                i % self.act_dim,
-                i / self.act_dim,
-                data.actions[i],
-                self.low[i % self.act_dim],
-                self.high[i % self.act_dim]
-            )));
-        }
-        Ok(())
+        check_dataset(data, self.obs_dim, &self.low, &self.high)
     }
 
     fn update(&mut self, data: &TransitionData) -> Result<()> {
@@ -275,7 +293,32 @@ impl OfflineAgent for CrrAgent {
         Ok(())
     }
 
-    fn act_eval(&mut self, obs: &[f64], action: &mut [f32]) -> Result<()> {
+    fn policy_batch(&mut self, obs: &[f32], rows: usize, out: &mut [f32]) -> Result<()> {
+        DeterministicActor {
+            net: &self.actor,
+            low: &self.low,
+            high: &self.high,
+            ws: &mut self.plan_actor_ws,
+        }
+        .act(obs, rows, out)
+    }
+
+    fn q_batch(
+        &mut self,
+        obs: &[f32],
+        actions: &[f32],
+        rows: usize,
+        which: TerminalQ,
+        out: &mut [f32],
+    ) -> Result<()> {
+        CriticValue {
+            net: &self.critics,
+            ws: &mut self.plan_critic_ws,
+        }
+        .q(obs, actions, rows, which, out)
+    }
+
+    fn act_eval(&mut self, obs: &[f64], _new_episode: bool, action: &mut [f32]) -> Result<()> {
         for (d, s) in self.obs32.iter_mut().zip(obs) {
             *d = *s as f32;
         }

@@ -2,12 +2,16 @@
 //! is the same for all of them.
 
 pub mod crr;
+pub mod loop_offline;
 pub mod loop_sac;
+pub mod plas;
 pub mod random;
 pub mod sac;
 
 pub use crr::CrrAgent;
+pub use loop_offline::LoopOfflineAgent;
 pub use loop_sac::{LoopMode, LoopSacAgent};
+pub use plas::PlasAgent;
 pub use random::RandomAgent;
 pub use sac::SacAgent;
 
@@ -59,21 +63,58 @@ pub fn build(config: &Config, env: &dyn Env) -> Result<Box<dyn Agent>> {
     }
 }
 
-/// The offline learner that `config.run.algo` names (`crr`), for this task.
+/// The offline learner that `config.run.algo` names (`crr`, `plas`, `loop-crr`, `loop-plas`),
+/// for this task.
 pub fn build_offline(config: &Config, env: &dyn Env) -> Result<Box<dyn OfflineAgent>> {
+    if crate::config::OFFLINE_LOOP_ALGOS.contains(&config.run.algo.as_str()) {
+        return Ok(Box::new(build_loop_offline(config, env)?));
+    }
+    build_offline_base(config, env, &config.run.algo)
+}
+
+/// The base learner `algo` (`crr` or `plas`).
+fn build_offline_base(config: &Config, env: &dyn Env, algo: &str) -> Result<Box<dyn OfflineAgent>> {
     let seeds = Seeds::new(config.run.seed);
     let spec = env.spec();
-    match config.run.algo.as_str() {
-        "crr" => Ok(Box::new(CrrAgent::new(
-            &config.crr,
-            spec.obs_dim(),
-            &spec.action_space,
-            &seeds,
-        )?)),
-        other => Err(Error::Input(format!(
-            "run.algo `{other}` is not an offline algorithm"
-        ))),
-    }
+    let (obs_dim, space) = (spec.obs_dim(), &spec.action_space);
+    Ok(match algo {
+        "crr" => Box::new(CrrAgent::new(&config.crr, obs_dim, space, &seeds)?),
+        "plas" => Box::new(PlasAgent::new(&config.plas, obs_dim, space, &seeds)?),
+        other => {
+            return Err(Error::Input(format!(
+                "run.algo `{other}` is not an offline algorithm"
+            )));
+        }
+    })
+}
+
+/// LOOP offline (`loop-crr`, `loop-plas`): the base learner under ARC-offline.
+pub fn build_loop_offline(config: &Config, env: &dyn Env) -> Result<LoopOfflineAgent> {
+    let algo = config.run.algo.as_str();
+    let Some(base_algo) = algo.strip_prefix("loop-") else {
+        return Err(Error::Input(format!(
+            "run.algo `{algo}` is not a LOOP offline algorithm (loop-crr, loop-plas)"
+        )));
+    };
+    let base = build_offline_base(config, env, base_algo)?;
+    let gamma = if base_algo == "plas" {
+        config.plas.gamma
+    } else {
+        config.crr.gamma
+    };
+    let spec = env.spec();
+    let low: Vec<f32> = spec.action_space.low.iter().map(|v| *v as f32).collect();
+    let high: Vec<f32> = spec.action_space.high.iter().map(|v| *v as f32).collect();
+    LoopOfflineAgent::new(
+        config,
+        base,
+        gamma,
+        spec.obs_dim(),
+        &low,
+        &high,
+        env.task_fns(),
+        &Seeds::new(config.run.seed),
+    )
 }
 
 /// A learner of the offline loop: gradient steps on a fixed dataset, deterministic evaluation.
@@ -82,10 +123,61 @@ pub trait OfflineAgent {
     fn metric_columns(&self) -> Vec<&'static str>;
     /// Checks that the dataset fits this agent's task (dimensions, action bounds).
     fn check_data(&self, data: &crate::data::TransitionData) -> Result<()>;
+    /// Gradient steps at the start of `run.steps` that train a part the policy builds on (PLAS's
+    /// VAE) and not the policy: the loop does not evaluate before they are done.
+    fn pretrain_steps(&self) -> usize {
+        0
+    }
+    /// Work before the first gradient step of a fresh run (LOOP: fitting the ensemble on
+    /// `data`); returns a line for the log when there was some. The loop checkpoints after it.
+    fn prepare(&mut self, data: &crate::data::TransitionData) -> Result<Option<String>> {
+        let _ = data;
+        Ok(None)
+    }
     /// One gradient step on a minibatch of `data`.
     fn update(&mut self, data: &crate::data::TransitionData) -> Result<()>;
-    /// The deterministic action for evaluation.
-    fn act_eval(&mut self, obs: &[f64], action: &mut [f32]) -> Result<()>;
+    /// The deterministic action for evaluation; `new_episode` says `obs` starts an episode.
+    fn act_eval(&mut self, obs: &[f64], new_episode: bool, action: &mut [f32]) -> Result<()>;
+    /// Other deterministic policies the loop evaluates on the same episodes, by the metrics
+    /// column of their mean return (LOOP offline: `eval_base_return`, the base learner alone).
+    fn extra_evaluations(&self) -> Vec<&'static str> {
+        Vec::new()
+    }
+    /// The action of extra evaluation `which`.
+    fn act_eval_extra(
+        &mut self,
+        which: usize,
+        obs: &[f64],
+        new_episode: bool,
+        action: &mut [f32],
+    ) -> Result<()> {
+        let _ = (obs, new_episode, action);
+        Err(Error::Input(format!(
+            "this learner has no extra evaluation {which}"
+        )))
+    }
+    /// The deterministic policy on a batch, `obs` `[rows, obs_dim]` → `out` `[rows, act_dim]`:
+    /// the actor prior of ARC-offline.
+    fn policy_batch(&mut self, obs: &[f32], rows: usize, out: &mut [f32]) -> Result<()> {
+        let _ = (obs, rows, out);
+        Err(Error::Input(
+            "this learner has no batched policy to plan with".into(),
+        ))
+    }
+    /// The critic on a batch, combined as `which` says: ARC-offline's terminal value.
+    fn q_batch(
+        &mut self,
+        obs: &[f32],
+        actions: &[f32],
+        rows: usize,
+        which: crate::config::TerminalQ,
+        out: &mut [f32],
+    ) -> Result<()> {
+        let _ = (obs, actions, rows, which, out);
+        Err(Error::Input(
+            "this learner has no critic to plan with".into(),
+        ))
+    }
     /// Averages since the last call.
     fn take_metrics(&mut self) -> Row;
     /// Networks, optimiser moments and random streams.

@@ -2,6 +2,7 @@
 //! bound-constrained variance, exp((R − max R)/η) weights and variance momentum.
 
 use super::{Actor, Dynamics, Planner};
+use crate::config::ActorNoise;
 use crate::error::{Error, Result};
 use rand::{Rng, RngCore};
 use rand_distr::{Distribution, StandardNormal};
@@ -50,7 +51,8 @@ pub(super) fn update(p: &mut Planner) {
 }
 
 /// Step 2: ⌊β·N⌋ action sequences from the deterministic actor rolled through the model, each
-/// row through a random member per step, with sampled noise.
+/// row through a random member per step, with sampled noise; offline ARC adds N(0, σ²) to the
+/// actions, after the rollout (`sequence`) or to each action before it is rolled (`rollout`).
 #[derive(Debug, Default)]
 pub(super) struct ActorRollout {
     /// `[K, n, O]`: the actor rows replicated into every member slice.
@@ -87,6 +89,7 @@ impl ActorRollout {
         n: usize,
         h: usize,
         noise_std: f32,
+        noise_at: ActorNoise,
         (low, high): (&[f32], &[f32]),
         dynamics: &mut D,
         actor: &mut A,
@@ -105,7 +108,7 @@ impl ActorRollout {
         }
         for t in 0..h {
             actor.act(state, n, action)?;
-            if noise_std > 0.0 {
+            if noise_std > 0.0 && noise_at == ActorNoise::Rollout {
                 for (i, x) in action.iter_mut().enumerate() {
                     let z: f32 = StandardNormal.sample(&mut *rng);
                     *x = (*x + noise_std * z).clamp(low[i % a], high[i % a]);
@@ -130,6 +133,114 @@ impl ActorRollout {
                 state[r * o..(r + 1) * o].copy_from_slice(src);
             }
         }
+        if noise_std > 0.0 && noise_at == ActorNoise::Sequence {
+            for (i, x) in out.iter_mut().enumerate() {
+                let z: f32 = StandardNormal.sample(&mut *rng);
+                *x = (*x + noise_std * z).clamp(low[i % a], high[i % a]);
+            }
+        }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    /// One member, s' = s + a, no reward: the actor's rollout is easy to follow by hand.
+    struct Integrator;
+
+    impl Dynamics for Integrator {
+        fn obs_dim(&self) -> usize {
+            1
+        }
+        fn act_dim(&self) -> usize {
+            1
+        }
+        fn members(&self) -> usize {
+            1
+        }
+        fn step(
+            &mut self,
+            obs: &[f32],
+            actions: &[f32],
+            _rows: usize,
+            _rng: &mut dyn RngCore,
+            next_obs: &mut [f32],
+            reward: &mut [f32],
+        ) -> Result<()> {
+            for ((n, s), a) in next_obs.iter_mut().zip(obs).zip(actions) {
+                *n = s + a;
+            }
+            reward.fill(0.0);
+            Ok(())
+        }
+    }
+
+    /// a = −s: from s0 = 1 the noise-free actions are −1 then 0.
+    struct Brake;
+
+    impl Actor for Brake {
+        fn act(&mut self, obs: &[f32], _rows: usize, out: &mut [f32]) -> Result<()> {
+            for (a, s) in out.iter_mut().zip(obs) {
+                *a = -s;
+            }
+            Ok(())
+        }
+    }
+
+    /// (mean of step 0, mean of step 1, var of step 1, correlation of steps 0 and 1).
+    fn actor_moments(noise_at: ActorNoise) -> (f64, f64, f64, f64) {
+        let (n, sigma) = (20_000, 0.2f32);
+        let mut out = vec![0f32; n * 2];
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(7);
+        ActorRollout::default()
+            .propose(
+                &[1.0],
+                n,
+                2,
+                sigma,
+                noise_at,
+                (&[-5.0], &[5.0]),
+                &mut Integrator,
+                &mut Brake,
+                &mut rng,
+                &mut out,
+            )
+            .unwrap();
+        let col = |t: usize| out.iter().skip(t).step_by(2).map(|&v| v as f64);
+        let mean = |t: usize| col(t).sum::<f64>() / n as f64;
+        let (m0, m1) = (mean(0), mean(1));
+        let cov = |s: usize, t: usize| {
+            col(s)
+                .zip(col(t))
+                .map(|(x, y)| (x - mean(s)) * (y - mean(t)))
+                .sum::<f64>()
+                / n as f64
+        };
+        let corr = cov(0, 1) / (cov(0, 0) * cov(1, 1)).sqrt();
+        (m0, m1, cov(1, 1), corr)
+    }
+
+    #[test]
+    fn sequence_noise_perturbs_the_noise_free_actor_rollout() {
+        let (m0, m1, v1, corr) = actor_moments(ActorNoise::Sequence);
+        assert!((m0 + 1.0).abs() < 0.01 && m1.abs() < 0.01, "{m0} {m1}");
+        // Independent N(0, σ²) on each action of the noise-free sequence (−1, 0).
+        assert!((v1 - 0.04).abs() < 0.003, "{v1}");
+        assert!(corr.abs() < 0.03, "{corr}");
+    }
+
+    #[test]
+    fn rollout_noise_is_fed_back_through_the_model() {
+        let (m0, m1, v1, corr) = actor_moments(ActorNoise::Rollout);
+        assert!((m0 + 1.0).abs() < 0.01 && m1.abs() < 0.01, "{m0} {m1}");
+        // a1 = −(s0 + a0) + n1 = −n0 + n1: twice the variance, correlation −1/√2 with a0.
+        assert!((v1 - 0.08).abs() < 0.005, "{v1}");
+        assert!(
+            (corr + std::f64::consts::FRAC_1_SQRT_2).abs() < 0.03,
+            "{corr}"
+        );
     }
 }

@@ -333,6 +333,7 @@ impl Planner {
                 self.n_actor,
                 self.cfg.horizon,
                 self.cfg.actor_noise_std as f32,
+                self.cfg.actor_noise,
                 (&self.low, &self.high),
                 dynamics,
                 actor,

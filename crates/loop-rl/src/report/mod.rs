@@ -3,6 +3,7 @@
 
 pub mod compare;
 pub mod metrics;
+pub mod offline;
 pub mod plot;
 
 pub use metrics::{MetricsWriter, Row};

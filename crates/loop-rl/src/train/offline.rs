@@ -55,7 +55,20 @@ pub fn train_offline(
     let eval_seed = seeds.seed("eval");
     let mut eval_env = build_env(config)?;
     let env_id = eval_env.spec().id.clone();
+    // Each extra evaluation (LOOP offline: the base learner alone) logs its mean return, its
+    // spread and its normalised score.
+    let extra_evals = agent.extra_evaluations();
+    let extra_cols: Vec<[String; 3]> = extra_evals
+        .iter()
+        .map(|c| {
+            let stem = c.strip_suffix("_return").unwrap_or(c);
+            [c.to_string(), format!("{c}_std"), format!("{stem}_score")]
+        })
+        .collect();
     let mut columns: Vec<&str> = OFFLINE_COLUMNS.to_vec();
+    for cols in &extra_cols {
+        columns.extend(cols.iter().map(String::as_str));
+    }
     columns.extend(agent.metric_columns());
     let tags = [("env", env_id.as_str())];
     let metrics_path = run.path.join("metrics.csv");
@@ -72,6 +85,7 @@ pub fn train_offline(
         }
     };
     let mut progress = Progress::new(config.run.steps, state.step, config.run.log_every_s);
+    let pretrain = agent.pretrain_steps();
     progress.line(&format!(
         "{} {} on {env_id} ({} transitions of {}) to {} gradient steps, seed {} → {}",
         if state.step > 0 {
@@ -101,6 +115,13 @@ pub fn train_offline(
         state.wall_s = wall_before + start.elapsed().as_secs_f64();
         checkpoint::write(&run.checkpoints(), state, |dir| agent.save(dir))
     };
+    if state.step == 0 {
+        // LOOP offline fits its ensemble here; the checkpoint keeps it if the run is stopped.
+        if let Some(line) = agent.prepare(data)? {
+            progress.line(&line);
+            summary.checkpoint = Some(save(&mut state, agent, &metrics)?);
+        }
+    }
     while state.step < config.run.steps {
         if stop.load(Ordering::SeqCst) {
             summary.interrupted = true;
@@ -114,12 +135,13 @@ pub fn train_offline(
         state.steps_since_eval += 1;
         summary.steps = state.step;
         let step = state.step;
-        if step % config.run.eval_every == 0 || step == config.run.steps {
+        let due = step > pretrain && (step - pretrain).is_multiple_of(config.run.eval_every);
+        if due || step == config.run.steps {
             let result = evaluate(
                 eval_env.as_mut(),
                 config.run.eval_episodes,
                 eval_seed,
-                |o, _, a| agent.act_eval(o, a),
+                |o, new, a| agent.act_eval(o, new, a),
             )?;
             let mut row = Row::new();
             row.set("step", step as f64)
@@ -134,6 +156,19 @@ pub fn train_offline(
                 .set("dataset_transitions", data.len() as f64);
             if let Some(r) = refs {
                 row.set("eval_score", normalised_score(result.mean_return(), r));
+            }
+            for (which, cols) in extra_cols.iter().enumerate() {
+                let extra = evaluate(
+                    eval_env.as_mut(),
+                    config.run.eval_episodes,
+                    eval_seed,
+                    |o, new, a| agent.act_eval_extra(which, o, new, a),
+                )?;
+                row.set(&cols[0], extra.mean_return())
+                    .set(&cols[1], extra.std_return());
+                if let Some(r) = refs {
+                    row.set(&cols[2], normalised_score(extra.mean_return(), r));
+                }
             }
             row.extend(&agent.take_metrics());
             metrics.write(&row).at(&metrics_path)?;

@@ -1,0 +1,238 @@
+//! `loop-rl offline table`: the appendix's Table 5 from LOOP offline runs. Each `loop-crr` /
+//! `loop-plas` run evaluates the base learner (`eval_base_score`) and LOOP on top of it
+//! (`eval_score`) on the same episodes; the table shows both at each run's last evaluation, mean ±
+//! std over seeds, per dataset and task, with the relative improvement as the paper computes it
+//! (100 · (LOOP − base) / |base|).
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use super::compare::find_runs;
+use super::metrics::read_columns;
+use crate::error::{Error, IoContext, Result};
+
+/// One run's final scores.
+#[derive(Debug, Clone, PartialEq)]
+pub struct OfflineResult {
+    pub dir: PathBuf,
+    /// Task family, e.g. `halfcheetah`.
+    pub task: String,
+    /// Dataset kind, e.g. `medium-replay` (from the dataset's file name, D4RL style).
+    pub dataset: String,
+    /// `crr` or `plas`.
+    pub base: String,
+    pub base_score: f64,
+    pub loop_score: f64,
+}
+
+/// `halfcheetah-medium-replay-v5.hdf5` with task `HalfCheetah-v5` → `medium-replay`.
+pub fn dataset_kind(path: &str, family: &str) -> String {
+    let stem = Path::new(path)
+        .file_stem()
+        .map(|s| s.to_string_lossy().to_string())
+        .unwrap_or_default();
+    let mut kind = stem.to_ascii_lowercase();
+    if let Some(rest) = kind.strip_prefix(&format!("{family}-")) {
+        kind = rest.to_string();
+    }
+    if let Some(i) = kind.rfind("-v")
+        && kind[i + 2..].chars().all(|c| c.is_ascii_digit())
+        && i + 2 < kind.len()
+    {
+        kind.truncate(i);
+    }
+    kind
+}
+
+fn read_result(dir: &Path) -> Result<Option<OfflineResult>> {
+    let file = dir.join("config.toml");
+    let text = std::fs::read_to_string(&file).at(&file)?;
+    let table: toml::Table = text
+        .parse()
+        .map_err(|e| Error::Input(format!("{}: not TOML ({e})", file.display())))?;
+    let get = |section: &str, key: &str| {
+        table
+            .get(section)
+            .and_then(|s| s.get(key))
+            .and_then(|v| v.as_str())
+            .unwrap_or_default()
+            .to_string()
+    };
+    let algo = get("run", "algo");
+    let Some(base) = algo.strip_prefix("loop-") else {
+        return Ok(None);
+    };
+    let env = get("env", "id");
+    let family = env
+        .split("-v")
+        .next()
+        .unwrap_or_default()
+        .to_ascii_lowercase();
+    let cols = read_columns(&dir.join("metrics.csv"), &["eval_score", "eval_base_score"])?;
+    let last = cols[0]
+        .iter()
+        .zip(&cols[1])
+        .rev()
+        .find_map(|(l, b)| Some(((*l)?, (*b)?)));
+    let Some((loop_score, base_score)) = last else {
+        return Ok(None);
+    };
+    Ok(Some(OfflineResult {
+        dir: dir.to_path_buf(),
+        dataset: dataset_kind(&get("offline", "dataset"), &family),
+        task: family,
+        base: base.to_string(),
+        base_score,
+        loop_score,
+    }))
+}
+
+/// The LOOP offline runs under `roots` that have evaluated (others are skipped).
+pub fn collect(roots: &[PathBuf]) -> Result<Vec<OfflineResult>> {
+    let mut out = Vec::new();
+    for dir in find_runs(roots)? {
+        if let Some(r) = read_result(&dir)? {
+            out.push(r);
+        }
+    }
+    if out.is_empty() {
+        return Err(Error::Input(
+            "no evaluated loop-crr or loop-plas runs (with eval_score and eval_base_score) under the given directories".into(),
+        ));
+    }
+    Ok(out)
+}
+
+fn mean_std(v: &[f64]) -> (f64, f64) {
+    let m = v.iter().sum::<f64>() / v.len() as f64;
+    let s = (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / v.len() as f64).sqrt();
+    (m, s)
+}
+
+/// Markdown and CSV of Table 5 for `results`.
+pub fn table(results: &[OfflineResult]) -> (String, String) {
+    // Datasets in D4RL's order, then any others by name.
+    let order = |d: &str| {
+        [
+            "random",
+            "medium",
+            "medium-replay",
+            "medium-expert",
+            "expert",
+        ]
+        .iter()
+        .position(|k| *k == d)
+        .unwrap_or(99)
+    };
+    let mut groups: BTreeMap<(usize, String, String), BTreeMap<String, Vec<&OfflineResult>>> =
+        BTreeMap::new();
+    for r in results {
+        groups
+            .entry((order(&r.dataset), r.dataset.clone(), r.task.clone()))
+            .or_default()
+            .entry(r.base.clone())
+            .or_default()
+            .push(r);
+    }
+    let bases: Vec<String> = {
+        let mut b: Vec<String> = results.iter().map(|r| r.base.clone()).collect();
+        b.sort();
+        b.dedup();
+        b
+    };
+    let mut md = String::from("| dataset | task |");
+    let mut csv = String::from("dataset,task");
+    for b in &bases {
+        let up = b.to_ascii_uppercase();
+        let _ = write!(md, " {up} | LOOP-{up} | improve % | seeds |");
+        let _ = write!(
+            csv,
+            ",{b}_mean,{b}_std,loop_{b}_mean,loop_{b}_std,{b}_improve_pct,{b}_seeds"
+        );
+    }
+    md.push_str("\n|---|---|");
+    md.push_str(&"---|---|---|---|".repeat(bases.len()));
+    md.push('\n');
+    csv.push('\n');
+    for ((_, dataset, task), by_base) in &groups {
+        let _ = write!(md, "| {dataset} | {task} |");
+        let _ = write!(csv, "{dataset},{task}");
+        for b in &bases {
+            match by_base.get(b) {
+                Some(runs) => {
+                    let base: Vec<f64> = runs.iter().map(|r| r.base_score).collect();
+                    let lp: Vec<f64> = runs.iter().map(|r| r.loop_score).collect();
+                    let (bm, bs) = mean_std(&base);
+                    let (lm, ls) = mean_std(&lp);
+                    let imp = 100.0 * (lm - bm) / bm.abs().max(1e-9);
+                    let _ = write!(
+                        md,
+                        " {bm:.2} ± {bs:.2} | {lm:.2} ± {ls:.2} | {imp:.1} | {} |",
+                        runs.len()
+                    );
+                    let _ = write!(
+                        csv,
+                        ",{bm:.4},{bs:.4},{lm:.4},{ls:.4},{imp:.2},{}",
+                        runs.len()
+                    );
+                }
+                None => {
+                    md.push_str(" – | – | – | 0 |");
+                    csv.push_str(",,,,,,0");
+                }
+            }
+        }
+        md.push('\n');
+        csv.push('\n');
+    }
+    (md, csv)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn dataset_kind_from_d4rl_style_names() {
+        let k = |p, f| dataset_kind(p, f);
+        assert_eq!(
+            k("/d/halfcheetah-medium-replay-v5.hdf5", "halfcheetah"),
+            "medium-replay"
+        );
+        assert_eq!(k("hopper-random-v2.hdf5", "hopper"), "random");
+        assert_eq!(k("my-data.npz", "hopper"), "my-data");
+    }
+
+    #[test]
+    fn improvement_is_relative_to_the_base_and_seeds_average() {
+        let r = |base: &str, b: f64, l: f64| OfflineResult {
+            dir: PathBuf::new(),
+            task: "hopper".into(),
+            dataset: "medium".into(),
+            base: base.into(),
+            base_score: b,
+            loop_score: l,
+        };
+        let (md, csv) = table(&[
+            r("crr", 40.0, 50.0),
+            r("crr", 60.0, 70.0),
+            r("plas", 10.0, 5.0),
+        ]);
+        // CRR: base 50 ± 10, LOOP 60 ± 10, +20 %; PLAS: 10 → 5, −50 %.
+        assert!(
+            md.contains("| medium | hopper | 50.00 ± 10.00 | 60.00 ± 10.00 | 20.0 | 2 |"),
+            "{md}"
+        );
+        assert!(
+            md.contains("10.00 ± 0.00 | 5.00 ± 0.00 | -50.0 | 1 |"),
+            "{md}"
+        );
+        assert!(
+            csv.lines()
+                .nth(1)
+                .unwrap()
+                .starts_with("medium,hopper,50.0000,10.0000,60.0000")
+        );
+    }
+}

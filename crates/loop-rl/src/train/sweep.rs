@@ -1,0 +1,406 @@
+//! `loop-rl offline sweep`: ARC-offline's hyperparameter grid (appendix C.3: h, 1/η, β_pess, σ)
+//! on one trained LOOP-CRR or LOOP-PLAS run. The learner and the ensemble stay fixed; each grid
+//! point re-plans a few validation episodes, whose seeds differ from the run's evaluation seeds.
+//! Rows are appended to `sweep.csv` as they finish, so a stopped sweep loses nothing and the next
+//! call skips the points already there. At the end the best point is evaluated again on the run's
+//! own evaluation episodes, next to the base learner, and `sweep.md` ranks every point.
+
+use std::fmt::Write as _;
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use super::eval::evaluate;
+use super::online::build_env;
+use super::{RunDir, checkpoint, load_dataset};
+use crate::agents::{LoopOfflineAgent, OfflineAgent, build_loop_offline};
+use crate::config::{Config, OFFLINE_LOOP_ALGOS};
+use crate::data::{ReferenceScores, normalised_score};
+use crate::error::{Error, IoContext, Result};
+use crate::seeding::Seeds;
+
+/// The grid; the defaults are appendix C.3's.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SweepGrid {
+    pub horizon: Vec<usize>,
+    /// 1/η, as Table 4 lists it (`planner.temperature` = η).
+    pub inv_eta: Vec<f64>,
+    pub beta_pess: Vec<f64>,
+    pub sigma: Vec<f64>,
+}
+
+impl Default for SweepGrid {
+    fn default() -> Self {
+        Self {
+            horizon: vec![2, 4, 10],
+            inv_eta: vec![0.01, 0.03, 0.1, 1.0, 3.0, 10.0],
+            beta_pess: vec![0.0, 0.5, 1.0, 5.0],
+            sigma: vec![0.01, 0.05, 0.1],
+        }
+    }
+}
+
+impl SweepGrid {
+    /// Every point, horizon slowest.
+    pub fn points(&self) -> Vec<SweepSetting> {
+        let mut out = Vec::new();
+        for &horizon in &self.horizon {
+            for &inv_eta in &self.inv_eta {
+                for &beta_pess in &self.beta_pess {
+                    for &sigma in &self.sigma {
+                        out.push(SweepSetting {
+                            horizon,
+                            inv_eta,
+                            beta_pess,
+                            sigma,
+                        });
+                    }
+                }
+            }
+        }
+        out
+    }
+
+    fn check(&self) -> Result<()> {
+        let bad = |m: &str| Err(Error::Input(format!("offline sweep: {m}")));
+        if self.horizon.is_empty()
+            || self.inv_eta.is_empty()
+            || self.beta_pess.is_empty()
+            || self.sigma.is_empty()
+        {
+            return bad("every grid axis needs at least one value");
+        }
+        if self.horizon.contains(&0) {
+            return bad("horizons must be at least 1");
+        }
+        if self.inv_eta.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
+            return bad("1/η values must be positive");
+        }
+        if self
+            .beta_pess
+            .iter()
+            .chain(&self.sigma)
+            .any(|v| !(v.is_finite() && *v >= 0.0))
+        {
+            return bad("β_pess and σ values must be non-negative");
+        }
+        Ok(())
+    }
+}
+
+/// One point of the grid.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SweepSetting {
+    pub horizon: usize,
+    pub inv_eta: f64,
+    pub beta_pess: f64,
+    pub sigma: f64,
+}
+
+impl SweepSetting {
+    /// The planner section with this setting (β = 1 and one iteration, as ARC-offline has).
+    pub fn apply(&self, config: &Config) -> crate::config::PlannerConfig {
+        let mut p = config.planner.clone();
+        p.actor_fraction = 1.0;
+        p.iterations = 1;
+        p.horizon = self.horizon;
+        p.temperature = 1.0 / self.inv_eta;
+        p.beta_pess = self.beta_pess;
+        p.actor_noise_std = self.sigma;
+        p
+    }
+
+    /// The `--set` flags that select it.
+    pub fn flags(&self) -> String {
+        format!(
+            "--set planner.horizon={} --set planner.temperature={} --set planner.beta_pess={} --set planner.actor_noise_std={}",
+            self.horizon,
+            1.0 / self.inv_eta,
+            self.beta_pess,
+            self.sigma
+        )
+    }
+
+    fn key(&self) -> String {
+        format!(
+            "{},{},{},{}",
+            self.horizon, self.inv_eta, self.beta_pess, self.sigma
+        )
+    }
+}
+
+/// What one point scored on the validation episodes.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SweepRow {
+    pub setting: SweepSetting,
+    pub episodes: usize,
+    pub mean_return: f64,
+    pub std_return: f64,
+    pub score: Option<f64>,
+    pub plan_ms: f64,
+}
+
+/// The sweep's outcome.
+#[derive(Debug, Clone)]
+pub struct SweepSummary {
+    pub rows: Vec<SweepRow>,
+    /// The base learner on the validation episodes.
+    pub base_return: f64,
+    /// The best point and the base learner on the run's evaluation episodes (when finished).
+    pub best_held_out: Option<(SweepSetting, f64, f64)>,
+    pub interrupted: bool,
+    pub csv: PathBuf,
+    pub markdown: Option<PathBuf>,
+}
+
+const HEADER: &str =
+    "horizon,inv_eta,beta_pess,sigma,episodes,return_mean,return_std,score,plan_ms";
+
+fn read_rows(path: &Path) -> Result<Vec<SweepRow>> {
+    if !path.exists() {
+        return Ok(Vec::new());
+    }
+    let text = std::fs::read_to_string(path).at(path)?;
+    let mut rows = Vec::new();
+    for (i, line) in text.lines().enumerate().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        let parse = |k: usize| -> Result<f64> {
+            f.get(k).and_then(|v| v.parse::<f64>().ok()).ok_or_else(|| {
+                Error::Input(format!(
+                    "{} line {}: not a sweep row; move the file away to start afresh",
+                    path.display(),
+                    i + 1
+                ))
+            })
+        };
+        rows.push(SweepRow {
+            setting: SweepSetting {
+                horizon: parse(0)? as usize,
+                inv_eta: parse(1)?,
+                beta_pess: parse(2)?,
+                sigma: parse(3)?,
+            },
+            episodes: parse(4)? as usize,
+            mean_return: parse(5)?,
+            std_return: parse(6)?,
+            score: f.get(7).and_then(|v| v.parse().ok()),
+            plan_ms: parse(8)?,
+        });
+    }
+    Ok(rows)
+}
+
+/// Runs the sweep of `grid` on the latest checkpoint of `run`, `episodes` validation episodes per
+/// point, writing into `out` (default `<run>/sweep`).
+pub fn offline_sweep(
+    run: &Path,
+    grid: &SweepGrid,
+    episodes: usize,
+    out: Option<&Path>,
+    stop: &AtomicBool,
+) -> Result<SweepSummary> {
+    grid.check()?;
+    if episodes == 0 {
+        return Err(Error::Input(
+            "offline sweep: --episodes must be at least 1".into(),
+        ));
+    }
+    let (_, config) = RunDir::open(run)?;
+    if !OFFLINE_LOOP_ALGOS.contains(&config.run.algo.as_str()) {
+        return Err(Error::Input(format!(
+            "{} is a `{}` run; the sweep plans with a LOOP offline run (train --algo loop-crr or loop-plas)",
+            run.display(),
+            config.run.algo
+        )));
+    }
+    let (ckpt, state) = checkpoint::latest(run)?;
+    let mut env = build_env(&config)?;
+    let mut agent: LoopOfflineAgent = build_loop_offline(&config, env.as_ref())?;
+    agent.load(&ckpt)?;
+    let (_, refs): (_, Option<ReferenceScores>) = load_dataset(&config)?;
+    let seeds = Seeds::new(config.run.seed);
+    let val_seed = seeds.seed("sweep");
+    let out = out
+        .map(Path::to_path_buf)
+        .unwrap_or_else(|| run.join("sweep"));
+    std::fs::create_dir_all(&out).at(&out)?;
+    let csv = out.join("sweep.csv");
+    let mut rows = read_rows(&csv)?;
+    let new_file = !csv.exists();
+    let mut file = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&csv)
+        .at(&csv)?;
+    if new_file {
+        writeln!(file, "{HEADER}").at(&csv)?;
+    }
+    let score = |r: f64| refs.as_ref().map(|s| normalised_score(r, s));
+    let base = evaluate(env.as_mut(), episodes, val_seed, |o, new, a| {
+        agent.act_eval_extra(0, o, new, a)
+    })?;
+    let points = grid.points();
+    println!(
+        "sweep of {} ARC-offline settings on {} ({} at gradient step {}), {episodes} validation episodes each; base learner {:.1}{}",
+        points.len(),
+        run.display(),
+        config.run.algo,
+        state.step,
+        base.mean_return(),
+        score(base.mean_return())
+            .map(|s| format!(" (score {s:.1})"))
+            .unwrap_or_default()
+    );
+    let done: std::collections::HashSet<String> = rows.iter().map(|r| r.setting.key()).collect();
+    let mut interrupted = false;
+    for (i, p) in points.iter().enumerate() {
+        if done.contains(&p.key()) {
+            continue;
+        }
+        if stop.load(Ordering::SeqCst) {
+            interrupted = true;
+            break;
+        }
+        agent.set_planner(&p.apply(&config))?;
+        let r = evaluate(env.as_mut(), episodes, val_seed, |o, new, a| {
+            agent.act_eval(o, new, a)
+        })?;
+        let plan_ms = agent.take_metrics().get("plan_ms").unwrap_or(f64::NAN);
+        let row = SweepRow {
+            setting: *p,
+            episodes,
+            mean_return: r.mean_return(),
+            std_return: r.std_return(),
+            score: score(r.mean_return()),
+            plan_ms,
+        };
+        writeln!(
+            file,
+            "{},{},{:.4},{:.4},{},{:.3}",
+            p.key(),
+            episodes,
+            row.mean_return,
+            row.std_return,
+            row.score.map(|s| format!("{s:.4}")).unwrap_or_default(),
+            row.plan_ms
+        )
+        .at(&csv)?;
+        file.flush().at(&csv)?;
+        println!(
+            "[{}/{}] h {} 1/η {} β_pess {} σ {}: {:.1} ± {:.1}",
+            i + 1,
+            points.len(),
+            p.horizon,
+            p.inv_eta,
+            p.beta_pess,
+            p.sigma,
+            row.mean_return,
+            row.std_return
+        );
+        rows.push(row);
+    }
+    let mut summary = SweepSummary {
+        rows,
+        base_return: base.mean_return(),
+        best_held_out: None,
+        interrupted,
+        csv,
+        markdown: None,
+    };
+    if interrupted || summary.rows.is_empty() {
+        return Ok(summary);
+    }
+    let best = summary
+        .rows
+        .iter()
+        .filter(|r| points.contains(&r.setting))
+        .max_by(|a, b| a.mean_return.total_cmp(&b.mean_return))
+        .map(|r| r.setting)
+        .expect("a finished sweep has rows");
+    // The best point on the run's own evaluation episodes, which chose nothing.
+    let eval_seed = seeds.seed("eval");
+    agent.set_planner(&best.apply(&config))?;
+    let held = evaluate(
+        env.as_mut(),
+        config.run.eval_episodes,
+        eval_seed,
+        |o, new, a| agent.act_eval(o, new, a),
+    )?;
+    let held_base = evaluate(
+        env.as_mut(),
+        config.run.eval_episodes,
+        eval_seed,
+        |o, new, a| agent.act_eval_extra(0, o, new, a),
+    )?;
+    summary.best_held_out = Some((best, held.mean_return(), held_base.mean_return()));
+    let md = out.join("sweep.md");
+    std::fs::write(&md, markdown(&summary, &config, refs.as_ref(), &points)).at(&md)?;
+    summary.markdown = Some(md);
+    Ok(summary)
+}
+
+fn markdown(
+    s: &SweepSummary,
+    config: &Config,
+    refs: Option<&ReferenceScores>,
+    points: &[SweepSetting],
+) -> String {
+    let score = |r: f64| {
+        refs.map(|x| format!("{:.1}", normalised_score(r, x)))
+            .unwrap_or_else(|| "–".into())
+    };
+    let mut t = String::new();
+    let _ = writeln!(
+        t,
+        "# ARC-offline sweep: {} on {} ({})\n",
+        config.run.algo, config.env.id, config.offline.dataset
+    );
+    if let Some((best, loop_r, base_r)) = s.best_held_out {
+        let _ = writeln!(
+            t,
+            "Best setting h {}, 1/η {}, β_pess {}, σ {} (`{}`). On the run's {} evaluation episodes: LOOP {:.1} (score {}), base {:.1} (score {}).\n",
+            best.horizon,
+            best.inv_eta,
+            best.beta_pess,
+            best.sigma,
+            best.flags(),
+            config.run.eval_episodes,
+            loop_r,
+            score(loop_r),
+            base_r,
+            score(base_r)
+        );
+    }
+    let _ = writeln!(
+        t,
+        "Validation episodes: base learner {:.1} (score {}).\n",
+        s.base_return,
+        score(s.base_return)
+    );
+    t.push_str(
+        "| h | 1/η | β_pess | σ | return | score | plan ms |\n|---|---|---|---|---|---|---|\n",
+    );
+    let mut rows: Vec<&SweepRow> = s
+        .rows
+        .iter()
+        .filter(|r| points.contains(&r.setting))
+        .collect();
+    rows.sort_by(|a, b| b.mean_return.total_cmp(&a.mean_return));
+    for r in rows {
+        let _ = writeln!(
+            t,
+            "| {} | {} | {} | {} | {:.1} ± {:.1} | {} | {:.1} |",
+            r.setting.horizon,
+            r.setting.inv_eta,
+            r.setting.beta_pess,
+            r.setting.sigma,
+            r.mean_return,
+            r.std_return,
+            r.score
+                .map(|x| format!("{x:.1}"))
+                .unwrap_or_else(|| "–".into()),
+            r.plan_ms
+        );
+    }
+    t
+}
