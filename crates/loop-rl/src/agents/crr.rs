@@ -11,7 +11,6 @@ use std::path::Path;
 
 use loop_envs::BoxSpace;
 use loop_nn::{Adam, AdamConfig, Device, InferenceWorkspace, Params, TanhGaussian, Tensor, TwinQ};
-use rand::Rng;
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 
@@ -169,21 +168,6 @@ impl CrrAgent {
         &self.critics
     }
 
-    /// A uniform minibatch of `data` (with replacement).
-    fn sample(&mut self, data: &TransitionData) {
-        let (o, a) = (self.obs_dim, self.act_dim);
-        let n = data.len();
-        let b = &mut self.batch;
-        for i in 0..b.size {
-            let k = self.state.sample_rng.random_range(0..n);
-            b.obs[i * o..(i + 1) * o].copy_from_slice(&data.obs[k * o..(k + 1) * o]);
-            b.actions[i * a..(i + 1) * a].copy_from_slice(&data.actions[k * a..(k + 1) * a]);
-            b.rewards[i] = data.rewards[k];
-            b.next_obs[i * o..(i + 1) * o].copy_from_slice(&data.next_obs[k * o..(k + 1) * o]);
-            b.terminated[i] = if data.terminated[k] { 1.0 } else { 0.0 };
-        }
-    }
-
     fn params(&self) -> Params {
         let mut p = self.actor.params().prefixed("actor");
         p.extend_prefixed("critics", &self.critics.params());
@@ -209,7 +193,7 @@ impl OfflineAgent for CrrAgent {
     }
 
     fn update(&mut self, data: &TransitionData) -> Result<()> {
-        self.sample(data);
+        data.sample_into(&mut self.batch, &mut self.state.sample_rng);
         let (b, o, a) = (self.cfg.batch_size, self.obs_dim, self.act_dim);
         let dev = &self.device;
         let obs = Tensor::from_slice(&self.batch.obs, (b, o), dev).map_err(nn)?;

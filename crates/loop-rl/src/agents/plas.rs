@@ -18,7 +18,6 @@ use loop_nn::optim::polyak_update;
 use loop_nn::{
     Activation, Adam, AdamConfig, Device, InferenceWorkspace, Mlp, Params, Tensor, TwinQ,
 };
-use rand::Rng;
 use rand_distr::{Distribution, StandardNormal};
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
@@ -211,21 +210,6 @@ impl PlasAgent {
         })
     }
 
-    /// A uniform minibatch of `data` (with replacement).
-    fn sample(&mut self, data: &TransitionData) {
-        let (o, a) = (self.obs_dim, self.act_dim);
-        let n = data.len();
-        let b = &mut self.batch;
-        for i in 0..b.size {
-            let k = self.state.sample_rng.random_range(0..n);
-            b.obs[i * o..(i + 1) * o].copy_from_slice(&data.obs[k * o..(k + 1) * o]);
-            b.actions[i * a..(i + 1) * a].copy_from_slice(&data.actions[k * a..(k + 1) * a]);
-            b.rewards[i] = data.rewards[k];
-            b.next_obs[i * o..(i + 1) * o].copy_from_slice(&data.next_obs[k * o..(k + 1) * o]);
-            b.terminated[i] = if data.terminated[k] { 1.0 } else { 0.0 };
-        }
-    }
-
     fn params(&self) -> Params {
         let mut p = self.encoder.params().prefixed("encoder");
         p.extend_prefixed("decoder", &self.decoder.params());
@@ -416,7 +400,7 @@ impl OfflineAgent for PlasAgent {
     }
 
     fn update(&mut self, data: &TransitionData) -> Result<()> {
-        self.sample(data);
+        data.sample_into(&mut self.batch, &mut self.state.sample_rng);
         if (self.state.vae_updates as usize) < self.cfg.vae_steps {
             let (b, o, a) = (self.cfg.batch_size, self.obs_dim, self.act_dim);
             let obs = Tensor::from_slice(&self.batch.obs, (b, o), &self.device).map_err(nn)?;

@@ -132,6 +132,19 @@ impl TransitionData {
         self.rewards.len()
     }
 
+    /// Fills `batch` with a uniform minibatch (with replacement): the offline learners' sampler.
+    pub fn sample_into(&self, batch: &mut crate::buffer::Batch, rng: &mut impl rand::Rng) {
+        let (o, a, n) = (self.obs_dim, self.act_dim, self.len());
+        for i in 0..batch.size {
+            let k = rng.random_range(0..n);
+            batch.obs[i * o..(i + 1) * o].copy_from_slice(&self.obs[k * o..(k + 1) * o]);
+            batch.actions[i * a..(i + 1) * a].copy_from_slice(&self.actions[k * a..(k + 1) * a]);
+            batch.rewards[i] = self.rewards[k];
+            batch.next_obs[i * o..(i + 1) * o].copy_from_slice(&self.next_obs[k * o..(k + 1) * o]);
+            batch.terminated[i] = if self.terminated[k] { 1.0 } else { 0.0 };
+        }
+    }
+
     pub fn is_empty(&self) -> bool {
         self.rewards.is_empty()
     }
