@@ -131,7 +131,7 @@ impl LoopOfflineAgent {
                 stats: Stats::default(),
             },
         };
-        agent.set_planner(&config.planner)?;
+        agent.fit_planner_to_model()?;
         Ok(agent)
     }
 
@@ -140,16 +140,26 @@ impl LoopOfflineAgent {
     pub fn set_planner(&mut self, cfg: &PlannerConfig) -> Result<()> {
         let obs_dim = self.obs32.len();
         self.planner = Planner::new(cfg, self.gamma, obs_dim, &self.low, &self.high)?;
-        let members = if cfg.elites_only {
+        self.fit_planner_to_model()
+    }
+
+    /// Sizes the planner's and the model's buffers for the current planner and model (after
+    /// either changed); the evaluation noise restarts.
+    fn fit_planner_to_model(&mut self) -> Result<()> {
+        let (elites_only, particles) = {
+            let cfg = self.planner.config();
+            (cfg.elites_only, cfg.particles)
+        };
+        let members = if elites_only {
             self.model.num_elites()
         } else {
             self.model.members()
         };
         self.planner.reserve(members);
         let (n_cand, _) = self.planner.candidates();
-        self.model_ws = self.model.workspace(n_cand * cfg.particles);
+        self.model_ws = self.model.workspace(n_cand * particles);
         // Fails now, not at the first planned step, for a model that cannot plan.
-        ModelDynamics::new(&self.model, cfg.elites_only, &mut self.model_ws)?;
+        ModelDynamics::new(&self.model, elites_only, &mut self.model_ws)?;
         self.eval_rng = self.eval_rng_start.clone();
         Ok(())
     }
@@ -220,23 +230,17 @@ impl OfflineAgent for LoopOfflineAgent {
             )
         } else {
             let dir = Path::new(&self.model_dir);
-            let model = DynamicsModel::load(dir)?;
-            if (model.obs_dim(), model.act_dim()) != (self.model.obs_dim(), self.model.act_dim()) {
-                return Err(Error::Input(format!(
-                    "offline.model {}: the model is for {}+{} dims, this task has {}+{}; fit one on this dataset with `loop-rl model fit --data DATASET --out DIR`",
-                    dir.display(),
-                    model.obs_dim(),
-                    model.act_dim(),
-                    self.model.obs_dim(),
-                    self.model.act_dim()
-                )));
-            }
-            self.model = model;
+            let (o, a) = (self.model.obs_dim(), self.model.act_dim());
+            self.model = DynamicsModel::load_for(dir, o, a).map_err(|e| match e {
+                Error::Input(m) if m.contains("the model is for") => Error::Input(format!(
+                    "offline.model {m}; fit one on this dataset with `loop-rl model fit --data DATASET --out DIR`"
+                )),
+                other => other,
+            })?;
             format!("ensemble loaded from {}", dir.display())
         };
         self.state.fitted = true;
-        let cfg = self.planner.config().clone();
-        self.set_planner(&cfg)?;
+        self.fit_planner_to_model()?;
         Ok(Some(match base {
             Some(b) => format!("{b}; {line}"),
             None => line,
@@ -322,20 +326,12 @@ impl OfflineAgent for LoopOfflineAgent {
 
     fn load(&mut self, dir: &Path) -> Result<()> {
         self.base.load(dir)?;
-        let model = DynamicsModel::load(&dir.join("model"))?;
-        if (model.obs_dim(), model.act_dim()) != (self.model.obs_dim(), self.model.act_dim()) {
-            return Err(Error::Input(format!(
-                "{}: the model is for {}+{} dims, this task has {}+{}",
-                dir.join("model").display(),
-                model.obs_dim(),
-                model.act_dim(),
-                self.model.obs_dim(),
-                self.model.act_dim()
-            )));
-        }
-        self.model = model;
+        self.model = DynamicsModel::load_for(
+            &dir.join("model"),
+            self.model.obs_dim(),
+            self.model.act_dim(),
+        )?;
         self.state = read_json(&dir.join("loop_offline_state.json"))?;
-        let cfg = self.planner.config().clone();
-        self.set_planner(&cfg)
+        self.fit_planner_to_model()
     }
 }

@@ -438,18 +438,11 @@ impl Agent for LoopSacAgent {
 
     fn load(&mut self, dir: &Path, with_buffer: bool) -> Result<()> {
         self.sac.load(dir, with_buffer)?;
-        let model = DynamicsModel::load(&dir.join("model"))?;
-        if model.obs_dim() != self.model.obs_dim() || model.act_dim() != self.model.act_dim() {
-            return Err(Error::Input(format!(
-                "{}: the model is for {}+{} dims, this task has {}+{}",
-                dir.join("model").display(),
-                model.obs_dim(),
-                model.act_dim(),
-                self.model.obs_dim(),
-                self.model.act_dim()
-            )));
-        }
-        self.model = model;
+        self.model = DynamicsModel::load_for(
+            &dir.join("model"),
+            self.model.obs_dim(),
+            self.model.act_dim(),
+        )?;
         let state: LoopState = read_json(&dir.join("loop_state.json"))?;
         self.planner.set_solution(&state.solution)?;
         self.state = state;

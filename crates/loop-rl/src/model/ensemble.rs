@@ -610,6 +610,21 @@ impl DynamicsModel {
 
     /// Loads a model directory written by [`DynamicsModel::save`] (the optimiser state too, when
     /// present, so training continues warm).
+    /// [`DynamicsModel::load`], checked to be a model of `obs_dim` observations and `act_dim`
+    /// actions.
+    pub fn load_for(dir: &Path, obs_dim: usize, act_dim: usize) -> Result<Self> {
+        let model = Self::load(dir)?;
+        if (model.obs_dim, model.act_dim) != (obs_dim, act_dim) {
+            return Err(Error::Input(format!(
+                "{}: the model is for {}+{} dims, this task has {obs_dim}+{act_dim}",
+                dir.display(),
+                model.obs_dim,
+                model.act_dim
+            )));
+        }
+        Ok(model)
+    }
+
     pub fn load(dir: &Path) -> Result<Self> {
         let path = dir.join(META_FILE);
         if !dir.is_dir() {
