@@ -50,8 +50,9 @@ pub struct Config {
 #[serde(deny_unknown_fields, default)]
 pub struct RunConfig {
     /// Algorithm: `loop-sac` (Algorithm 1: ARC acts, SAC learns the value), `sac`, `sac-evalloop`
-    /// (SAC trains alone, ARC only evaluates), `pets` (CEM over H model rewards, no value), or
-    /// `random` (a uniform-random policy through the same loop and evaluation).
+    /// (SAC trains alone, ARC only evaluates), `pets` (CEM over H model rewards, no value),
+    /// `random` (a uniform-random policy through the same loop and evaluation); offline, from
+    /// `offline.dataset`: `crr`, `plas`, `loop-crr`, `loop-plas`.
     pub algo: String,
     /// Name of this variant in `loop-rl report` (empty: the algorithm's name), e.g. `loop-cem`
     /// for LOOP-SAC with `planner.kind = "cem"`.
