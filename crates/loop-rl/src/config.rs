@@ -332,6 +332,11 @@ pub struct ModelConfig {
     pub improvement: f64,
     /// Cap on epochs per training call.
     pub max_epochs: usize,
+    /// Cap on minibatch updates per training call (0: none, the spec's schedule). With a cap the
+    /// cost of a refit stops growing with the buffer: the last epoch may be cut short, and the
+    /// hold-out is measured and early stopping applied at that point as at an epoch's end.
+    /// A departure from the spec (whole buffer until early stopping), for long online runs.
+    pub max_updates: usize,
     /// Restore each member's best hold-out weights after training (false: the reference code).
     pub restore_best: bool,
     /// K_m: retrain the ensemble every this many environment steps.
@@ -356,6 +361,7 @@ impl Default for ModelConfig {
             patience: 5,
             improvement: 0.01,
             max_epochs: 100,
+            max_updates: 0,
             restore_best: true,
             train_every: 250,
         }

@@ -251,6 +251,37 @@ fn warm_start_restore_best_and_early_stopping() {
     assert!(r.best_epoch.iter().all(|e| *e == r.epochs));
 }
 
+/// `model.max_updates` bounds a fit's Adam steps whatever the data size: the last epoch is cut
+/// short, measured on the hold-out like a full one, and the call ends there.
+#[test]
+fn update_budget_ends_a_fit_mid_epoch() {
+    let data = random_transitions(TASK, 2000, 6);
+    let mut cfg = small_config();
+    // 1600 training rows / 256 = 7 minibatches per epoch: 20 updates = 2 epochs + 6 of the third.
+    cfg.max_updates = 20;
+    let seeds = Seeds::new(8);
+    let mut model =
+        DynamicsModel::new(&cfg, data.obs_dim, data.act_dim, &mut seeds.rng("init")).unwrap();
+    let capped = model
+        .fit(&data.transitions(), &mut seeds.rng("model"))
+        .unwrap();
+    assert_eq!((capped.updates, capped.epochs), (20, 3), "{capped:?}");
+    for m in 0..4 {
+        assert!(capped.holdout_mse[m] < capped.initial_holdout_mse[m]);
+        assert!(capped.best_epoch[m] <= 3);
+    }
+    // Without the budget the same call runs whole epochs until early stopping.
+    cfg.max_updates = 0;
+    let mut free =
+        DynamicsModel::new(&cfg, data.obs_dim, data.act_dim, &mut seeds.rng("init")).unwrap();
+    let full = free
+        .fit(&data.transitions(), &mut seeds.rng("model"))
+        .unwrap();
+    assert_eq!(full.updates, 7 * full.epochs);
+    assert!(full.epochs > 3, "{full:?}");
+    assert!(full.elite_holdout_mse() < capped.elite_holdout_mse());
+}
+
 #[test]
 fn step_samples_member_gaussians_elites_only() {
     let data = random_transitions(TASK, 1500, 10);

@@ -81,6 +81,9 @@ struct LoopState {
     fits: usize,
     last_holdout_mse: Option<f64>,
     last_epochs: Option<usize>,
+    /// Adam steps of the last fit (absent in checkpoints written before it was logged).
+    #[serde(default)]
+    last_updates: Option<usize>,
     stats: Stats,
 }
 
@@ -154,6 +157,7 @@ impl LoopSacAgent {
                 fits: 0,
                 last_holdout_mse: None,
                 last_epochs: None,
+                last_updates: None,
                 stats: Stats::default(),
             },
             sac,
@@ -262,6 +266,7 @@ impl LoopSacAgent {
         self.state.fits += 1;
         self.state.last_holdout_mse = Some(report.elite_holdout_mse());
         self.state.last_epochs = Some(report.epochs);
+        self.state.last_updates = Some(report.updates);
         Ok(())
     }
 
@@ -281,6 +286,7 @@ impl Agent for LoopSacAgent {
         c.extend([
             "model_holdout_mse",
             "model_epochs",
+            "model_updates",
             "model_fits",
             "plan_ms",
             "sac_ms",
@@ -410,6 +416,9 @@ impl Agent for LoopSacAgent {
         }
         if let Some(e) = self.state.last_epochs {
             row.set("model_epochs", e as f64);
+        }
+        if let Some(u) = self.state.last_updates {
+            row.set("model_updates", u as f64);
         }
         if s.steps > 0 {
             let per_step_ms = |secs: f64| secs / s.steps as f64 * 1e3;

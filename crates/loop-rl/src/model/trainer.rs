@@ -96,8 +96,11 @@ impl<'a> Transitions<'a> {
 /// What one training call did (logged per call).
 #[derive(Debug, Clone, PartialEq)]
 pub struct FitReport {
-    /// Epochs run (each member one pass over the training split).
+    /// Epochs run (each member one pass over the training split; the last one may be partial
+    /// when `model.max_updates` ends it).
     pub epochs: usize,
+    /// Adam steps taken (minibatches per member).
+    pub updates: usize,
     /// Gaussian NLL of the last epoch, mean over its minibatches and over members (the L2 term
     /// excluded; the bounds penalty included when the bounds are learnable).
     pub train_nll: f64,
@@ -126,12 +129,13 @@ impl FitReport {
             / self.elites.len() as f64
     }
 
-    /// As a metrics row: `model/epochs`, `model/train_nll`, `model/holdout_mse` (elite mean),
+    /// As a metrics row: `model/epochs`, `model/updates`, `model/train_nll`, `model/holdout_mse` (elite mean),
     /// `model/holdout_mse_{e}` per member, `model/elite_{k}` (member index of the k-th elite),
     /// `model/seconds`.
     pub fn row(&self) -> Row {
         let mut row = Row::new();
         row.set("model/epochs", self.epochs as f64)
+            .set("model/updates", self.updates as f64)
             .set("model/train_nll", self.train_nll)
             .set("model/holdout_mse", self.elite_holdout_mse())
             .set("model/seconds", self.seconds);
@@ -227,6 +231,8 @@ impl DynamicsModel {
         let bs = cfg.batch_size.min(train.len());
         let mut xb = vec![0f32; e * bs * k];
         let mut yb = vec![0f32; e * bs * d];
+        let mut updates = 0usize;
+        let budget = (cfg.max_updates > 0).then_some(cfg.max_updates);
         for epoch in 1..=cfg.max_epochs {
             for o in order.iter_mut() {
                 o.shuffle(rng);
@@ -234,6 +240,9 @@ impl DynamicsModel {
             let mut loss_sum = 0f64;
             let mut batches = 0usize;
             for start_row in (0..train.len()).step_by(bs) {
+                if budget.is_some_and(|b| updates >= b) {
+                    break;
+                }
                 let rows = bs.min(train.len() - start_row);
                 for (m, o) in order.iter().enumerate() {
                     for (r, &i) in o[start_row..start_row + rows].iter().enumerate() {
@@ -246,6 +255,7 @@ impl DynamicsModel {
                 let loss = self.train_step(&xb[..e * rows * k], &yb[..e * rows * d], rows)?;
                 loss_sum += loss;
                 batches += 1;
+                updates += 1;
             }
             train_nll = loss_sum / batches as f64 / e as f64;
             epochs = epoch;
@@ -274,6 +284,10 @@ impl DynamicsModel {
                     break;
                 }
             }
+            // The update budget is spent: the (possibly partial) epoch was measured above.
+            if budget.is_some_and(|b| updates >= b) {
+                break;
+            }
         }
         let kept = match snapshot {
             Some(snap) => {
@@ -295,6 +309,7 @@ impl DynamicsModel {
         self.refresh()?;
         let report = FitReport {
             epochs,
+            updates,
             train_nll,
             holdout_mse: kept,
             initial_holdout_mse: initial,

@@ -86,13 +86,44 @@ impl MetricsWriter {
         let jsonl_path = dir.join("metrics.jsonl");
         let csv_text = std::fs::read_to_string(&csv_path)?;
         let jsonl_text = std::fs::read_to_string(&jsonl_path)?;
-        let header = csv_text.lines().next().unwrap_or_default();
-        if header != Self::header(&columns, &tags) {
-            return Err(std::io::Error::other(
-                "metrics.csv columns differ from this agent's; resume with the same algorithm",
-            ));
-        }
-        let csv_rows: Vec<&str> = csv_text.lines().skip(1).take(keep_rows).collect();
+        let header = Self::header(&columns, &tags);
+        let old_header = csv_text.lines().next().unwrap_or_default();
+        let csv_rows: Vec<String> = csv_text
+            .lines()
+            .skip(1)
+            .take(keep_rows)
+            .map(str::to_string)
+            .collect();
+        // A run written by an older version may lack columns added since: its rows are laid out
+        // anew with those cells empty. A column this agent does not write means another algorithm.
+        let csv_rows = if old_header == header {
+            csv_rows
+        } else {
+            let new_names: Vec<&str> = header.split(',').collect();
+            let old_names: Vec<&str> = old_header.split(',').collect();
+            if let Some(extra) = old_names.iter().find(|n| !new_names.contains(n)) {
+                return Err(std::io::Error::other(format!(
+                    "metrics.csv has a column `{extra}` this agent does not write; resume with the same algorithm"
+                )));
+            }
+            csv_rows
+                .iter()
+                .map(|row| {
+                    let cells: Vec<&str> = row.split(',').collect();
+                    new_names
+                        .iter()
+                        .map(|name| {
+                            old_names
+                                .iter()
+                                .position(|o| o == name)
+                                .and_then(|i| cells.get(i).copied())
+                                .unwrap_or_default()
+                        })
+                        .collect::<Vec<_>>()
+                        .join(",")
+                })
+                .collect()
+        };
         let json_rows: Vec<&str> = jsonl_text.lines().take(keep_rows).collect();
         if csv_rows.len() != keep_rows || json_rows.len() != keep_rows {
             return Err(std::io::Error::other(format!(
@@ -111,7 +142,12 @@ impl MetricsWriter {
                 std::fs::OpenOptions::new().append(true).open(path)?,
             ))
         };
-        let csv = rewrite(&csv_path, std::iter::once(header).chain(csv_rows).collect())?;
+        let csv = rewrite(
+            &csv_path,
+            std::iter::once(header.as_str())
+                .chain(csv_rows.iter().map(String::as_str))
+                .collect(),
+        )?;
         let jsonl = rewrite(&jsonl_path, json_rows)?;
         Ok(Self {
             columns,
@@ -279,6 +315,36 @@ mod tests {
         let mut stray = Row::new();
         stray.set("unknown", 1.0);
         assert!(w.write(&stray).is_err());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// A run logged before a column was added resumes: its kept rows get the new column empty;
+    /// a column the agent does not write is refused.
+    #[test]
+    fn resume_lays_old_rows_out_in_the_new_columns() {
+        let dir = std::env::temp_dir().join(format!("loop-rl-metrics-old-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let mut w = MetricsWriter::create(&dir, &["a", "c"], &[("env", "E")]).unwrap();
+        for step in [1.0, 2.0] {
+            let mut row = Row::new();
+            row.set("step", step).set("a", 10.0 * step).set("c", 3.0);
+            w.write(&row).unwrap();
+        }
+        drop(w);
+        let mut w = MetricsWriter::resume(&dir, &["a", "b", "c"], &[("env", "E")], 1).unwrap();
+        let mut row = Row::new();
+        row.set("step", 3.0).set("b", 7.0);
+        w.write(&row).unwrap();
+        let csv = std::fs::read_to_string(dir.join("metrics.csv")).unwrap();
+        assert_eq!(
+            csv,
+            "step,eval_return,eval_return_std,wall_s,a,b,c,env\n1,,,,10,,3,E\n3,,,,,7,,E\n"
+        );
+        drop(w);
+        let err = MetricsWriter::resume(&dir, &["a"], &[("env", "E")], 1)
+            .err()
+            .unwrap();
+        assert!(err.to_string().contains("column `b`"), "{err}");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }
