@@ -328,7 +328,8 @@ pub struct ModelConfig {
     pub max_holdout: usize,
     /// Stop when no member improved its hold-out MSE by more than `improvement` for this many epochs.
     pub patience: usize,
-    /// Relative hold-out improvement that counts (0.01 = 1 %).
+    /// Relative hold-out improvement that counts as progress for early stopping (0.01 = 1 %);
+    /// restore-best keeps any improvement.
     pub improvement: f64,
     /// Cap on epochs per training call.
     pub max_epochs: usize,

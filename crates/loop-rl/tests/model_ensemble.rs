@@ -235,8 +235,11 @@ fn warm_start_restore_best_and_early_stopping() {
         "early stopping by patience ({} epochs)",
         second.epochs
     );
+    // It ran `patience` epochs past its last 1 % gain; the kept weights are from that epoch or
+    // later (a smaller gain is kept too).
     let last_best = *second.best_epoch.iter().max().unwrap();
-    assert_eq!(second.epochs, last_best + cfg.patience);
+    assert!(second.epochs <= last_best + cfg.patience, "{second:?}");
+    assert!(second.epochs >= cfg.patience);
 
     // Without restore-best (the authors' code) the last epoch's weights are kept.
     let mut cfg2 = cfg.clone();
@@ -249,6 +252,32 @@ fn warm_start_restore_best_and_early_stopping() {
         .fit(&data.transitions(), &mut seeds.rng("model"))
         .unwrap();
     assert!(r.best_epoch.iter().all(|e| *e == r.epochs));
+}
+
+/// Restore-best keeps the lowest hold-out MSE seen, not only gains above the early-stopping
+/// threshold: with a threshold no epoch can reach, the fit stops after `patience` epochs and
+/// still keeps the better weights those epochs found (it used to fall back to its start).
+#[test]
+fn restore_best_keeps_gains_below_the_early_stopping_threshold() {
+    let data = random_transitions(TASK, 2000, 6);
+    let mut cfg = small_config();
+    cfg.improvement = 1.0;
+    let seeds = Seeds::new(8);
+    let mut model =
+        DynamicsModel::new(&cfg, data.obs_dim, data.act_dim, &mut seeds.rng("init")).unwrap();
+    let r = model
+        .fit(&data.transitions(), &mut seeds.rng("model"))
+        .unwrap();
+    assert_eq!(r.epochs, cfg.patience, "{r:?}");
+    for m in 0..4 {
+        assert!(
+            r.holdout_mse[m] < r.initial_holdout_mse[m],
+            "member {m}: kept {} vs start {}",
+            r.holdout_mse[m],
+            r.initial_holdout_mse[m]
+        );
+        assert!(r.best_epoch[m] >= 1, "{r:?}");
+    }
 }
 
 /// `model.max_updates` bounds a fit's Adam steps whatever the data size: the last epoch is cut

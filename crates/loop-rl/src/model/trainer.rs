@@ -216,7 +216,12 @@ impl DynamicsModel {
         };
 
         let initial = eval(&self.net)?;
+        // `best`: the lowest hold-out MSE seen per member (its weights are the ones restored);
+        // `reference`: the MSE a member must beat by `improvement` to count as progress, which
+        // is what early stopping watches. A gain below the threshold ends no patience but is
+        // still kept ("keep the best weights seen").
         let mut best = initial.clone();
+        let mut reference = initial.clone();
         let mut best_epoch = vec![0usize; e];
         let mut snapshot = if cfg.restore_best {
             Some(self.weights_snapshot()?)
@@ -260,24 +265,31 @@ impl DynamicsModel {
             train_nll = loss_sum / batches as f64 / e as f64;
             epochs = epoch;
             last = eval(&self.net)?;
-            let mut improved = Vec::new();
+            let mut lower = Vec::new();
+            let mut progressed = false;
             for m in 0..e {
-                let gain = if best[m] > 0.0 {
-                    (best[m] - last[m]) / best[m]
+                if last[m] < best[m] {
+                    best[m] = last[m];
+                    best_epoch[m] = epoch;
+                    lower.push(m);
+                }
+                let gain = if reference[m] > 0.0 {
+                    (reference[m] - last[m]) / reference[m]
                 } else {
                     0.0
                 };
                 if gain > cfg.improvement {
-                    best[m] = last[m];
-                    best_epoch[m] = epoch;
-                    improved.push(m);
+                    reference[m] = last[m];
+                    progressed = true;
                 }
             }
-            if !improved.is_empty() {
+            if !lower.is_empty()
+                && let Some(snap) = snapshot.as_mut()
+            {
+                self.update_snapshot(snap, &lower)?;
+            }
+            if progressed {
                 since = 0;
-                if let Some(snap) = snapshot.as_mut() {
-                    self.update_snapshot(snap, &improved)?;
-                }
             } else {
                 since += 1;
                 if since >= cfg.patience {
