@@ -6,7 +6,6 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 scripts/setup.sh
-cargo build --release --locked -p loop-rl
 algo=(--algo loop-sac)
 steps=(--steps 5000)
 for a in "$@"; do
@@ -15,4 +14,5 @@ for a in "$@"; do
     --steps | --steps=*) steps=() ;;
   esac
 done
-exec ./target/release/loop-rl train --preset pendulum "${algo[@]}" "${steps[@]}" "$@"
+# `cargo run` builds first and finds the binary wherever CARGO_TARGET_DIR puts it.
+exec cargo run --release --locked -p loop-rl -- train --preset pendulum "${algo[@]}" "${steps[@]}" "$@"
