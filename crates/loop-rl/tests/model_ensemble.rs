@@ -8,21 +8,30 @@ mod model_common;
 use loop_nn::{Device, Tensor, force_generic};
 use loop_rl::Seeds;
 use loop_rl::model::cli::{TransitionData, one_step_mse};
-use loop_rl::model::{DynamicsModel, Members};
+use loop_rl::model::{DynamicsModel, FitReport, Members};
 use model_common::{random_transitions, small_config};
 use rand::SeedableRng;
 use rand_pcg::Pcg64;
 
 const TASK: &str = "Pendulum-v1";
 
-fn fit(data: &TransitionData, cfg: &loop_rl::config::ModelConfig, seed: u64) -> DynamicsModel {
+/// A new model fitted once on `data` with the streams of `seed`, and that fit's report.
+fn fit_with_report(
+    data: &TransitionData,
+    cfg: &loop_rl::config::ModelConfig,
+    seed: u64,
+) -> (DynamicsModel, FitReport) {
     let seeds = Seeds::new(seed);
     let mut model =
         DynamicsModel::new(cfg, data.obs_dim, data.act_dim, &mut seeds.rng("init")).unwrap();
-    model
+    let report = model
         .fit(&data.transitions(), &mut seeds.rng("model"))
         .unwrap();
-    model
+    (model, report)
+}
+
+fn fit(data: &TransitionData, cfg: &loop_rl::config::ModelConfig, seed: u64) -> DynamicsModel {
+    fit_with_report(data, cfg, seed).0
 }
 
 /// Elite-mean 1-step MSE of the predicted next observation, the no-change MSE, and the variance
@@ -245,12 +254,7 @@ fn warm_start_restore_best_and_early_stopping() {
     let mut cfg2 = cfg.clone();
     cfg2.restore_best = false;
     cfg2.max_epochs = 8;
-    let seeds = Seeds::new(9);
-    let mut m2 =
-        DynamicsModel::new(&cfg2, data.obs_dim, data.act_dim, &mut seeds.rng("init")).unwrap();
-    let r = m2
-        .fit(&data.transitions(), &mut seeds.rng("model"))
-        .unwrap();
+    let (_, r) = fit_with_report(&data, &cfg2, 9);
     assert!(r.best_epoch.iter().all(|e| *e == r.epochs));
 }
 
@@ -262,12 +266,7 @@ fn restore_best_keeps_gains_below_the_early_stopping_threshold() {
     let data = random_transitions(TASK, 2000, 6);
     let mut cfg = small_config();
     cfg.improvement = 1.0;
-    let seeds = Seeds::new(8);
-    let mut model =
-        DynamicsModel::new(&cfg, data.obs_dim, data.act_dim, &mut seeds.rng("init")).unwrap();
-    let r = model
-        .fit(&data.transitions(), &mut seeds.rng("model"))
-        .unwrap();
+    let (_, r) = fit_with_report(&data, &cfg, 8);
     assert_eq!(r.epochs, cfg.patience, "{r:?}");
     for m in 0..4 {
         assert!(
@@ -288,12 +287,7 @@ fn update_budget_ends_a_fit_mid_epoch() {
     let mut cfg = small_config();
     // 1600 training rows / 256 = 7 minibatches per epoch: 20 updates = 2 epochs + 6 of the third.
     cfg.max_updates = 20;
-    let seeds = Seeds::new(8);
-    let mut model =
-        DynamicsModel::new(&cfg, data.obs_dim, data.act_dim, &mut seeds.rng("init")).unwrap();
-    let capped = model
-        .fit(&data.transitions(), &mut seeds.rng("model"))
-        .unwrap();
+    let (_, capped) = fit_with_report(&data, &cfg, 8);
     assert_eq!((capped.updates, capped.epochs), (20, 3), "{capped:?}");
     for m in 0..4 {
         assert!(capped.holdout_mse[m] < capped.initial_holdout_mse[m]);
@@ -301,11 +295,7 @@ fn update_budget_ends_a_fit_mid_epoch() {
     }
     // Without the budget the same call runs whole epochs until early stopping.
     cfg.max_updates = 0;
-    let mut free =
-        DynamicsModel::new(&cfg, data.obs_dim, data.act_dim, &mut seeds.rng("init")).unwrap();
-    let full = free
-        .fit(&data.transitions(), &mut seeds.rng("model"))
-        .unwrap();
+    let (_, full) = fit_with_report(&data, &cfg, 8);
     assert_eq!(full.updates, 7 * full.epochs);
     assert!(full.epochs > 3, "{full:?}");
     assert!(full.elite_holdout_mse() < capped.elite_holdout_mse());

@@ -237,7 +237,8 @@ impl DynamicsModel {
         let mut xb = vec![0f32; e * bs * k];
         let mut yb = vec![0f32; e * bs * d];
         let mut updates = 0usize;
-        let budget = (cfg.max_updates > 0).then_some(cfg.max_updates);
+        // `model.max_updates` (0: no budget) spent?
+        let spent = |updates: usize| cfg.max_updates > 0 && updates >= cfg.max_updates;
         for epoch in 1..=cfg.max_epochs {
             for o in order.iter_mut() {
                 o.shuffle(rng);
@@ -245,7 +246,7 @@ impl DynamicsModel {
             let mut loss_sum = 0f64;
             let mut batches = 0usize;
             for start_row in (0..train.len()).step_by(bs) {
-                if budget.is_some_and(|b| updates >= b) {
+                if spent(updates) {
                     break;
                 }
                 let rows = bs.min(train.len() - start_row);
@@ -297,7 +298,7 @@ impl DynamicsModel {
                 }
             }
             // The update budget is spent: the (possibly partial) epoch was measured above.
-            if budget.is_some_and(|b| updates >= b) {
+            if spent(updates) {
                 break;
             }
         }
