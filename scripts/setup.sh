@@ -16,6 +16,14 @@ if ! PYTHONPATH=$PY_DIR python3 -c "import gymnasium, mujoco, numpy, imageio, h5
   python3 -m pip install --quiet --disable-pip-version-check --target "$PY_DIR" --upgrade "${PY_PACKAGES[@]}"
 fi
 
+# safety-gymnasium's robot models (assets/xmls/point.xml, car.xml) for the Safety*Goal1 tasks. The
+# package pins MuJoCo 2.3.3 and gymnasium 0.28, so only its files are installed (--no-deps); it is
+# never imported.
+SG_VERSION=1.0.0
+if [ ! -d "$PY_DIR/safety_gymnasium-$SG_VERSION.dist-info" ] || [ ! -f "$PY_DIR/safety_gymnasium/assets/xmls/point.xml" ]; then
+  echo "setup: installing safety-gymnasium==$SG_VERSION (robot models only, --no-deps) into $PY_DIR"
+  python3 -m pip install --quiet --disable-pip-version-check --no-deps --target "$PY_DIR" --upgrade "safety-gymnasium==$SG_VERSION"
+fi
 # MuJoCo for mujoco-rs (=7.0.0, MuJoCo 3.17.0): the wheel ships libmujoco.so.3.17.0 only; the
 # build script wants an unversioned libmujoco.so in MUJOCO_DYNAMIC_LINK_DIR (set, absolute, by
 # .cargo/config.toml to .deps/mujoco/lib).

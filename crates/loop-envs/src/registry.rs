@@ -12,6 +12,8 @@ pub struct Entry {
     pub max_episode_steps: usize,
     /// Builds the task without wrappers.
     pub build: fn() -> Result<Box<dyn Env>, EnvError>,
+    /// Whether steps carry a safety cost (training loops then log episode costs).
+    pub cost: bool,
 }
 
 fn boxed<E: Env + Default + 'static>() -> Result<Box<dyn Env>, EnvError> {
@@ -26,11 +28,13 @@ pub fn entries() -> Vec<Entry> {
             id: native::pendulum::ID,
             max_episode_steps: native::pendulum::MAX_EPISODE_STEPS,
             build: boxed::<native::Pendulum>,
+            cost: false,
         },
         Entry {
             id: native::mountain_car::ID,
             max_episode_steps: native::mountain_car::MAX_EPISODE_STEPS,
             build: boxed::<native::MountainCarContinuous>,
+            cost: false,
         },
     ];
     #[cfg(feature = "mujoco")]
@@ -38,7 +42,17 @@ pub fn entries() -> Vec<Entry> {
         id,
         max_episode_steps: crate::mujoco::MAX_EPISODE_STEPS,
         build,
+        cost: false,
     }));
+    #[cfg(feature = "mujoco")]
+    entries.extend(crate::mujoco::safety::tasks().into_iter().map(
+        |(id, max_episode_steps, build)| Entry {
+            id,
+            max_episode_steps,
+            build,
+            cost: true,
+        },
+    ));
     entries
 }
 

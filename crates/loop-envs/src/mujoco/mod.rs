@@ -17,6 +17,7 @@ mod humanoid;
 mod inverted_pendulum;
 mod locomotion;
 pub mod numpy;
+pub mod safety;
 
 use std::marker::PhantomData;
 use std::path::{Path, PathBuf};
