@@ -527,6 +527,7 @@ pub const ALGOS: &[&str] = &[
     "loop-sac",
     "sac-evalloop",
     "pets",
+    "safeloop",
     "crr",
     "plas",
     "loop-crr",
@@ -665,6 +666,16 @@ pub const PRESETS: &[(&str, &str, &str)] = &[
         "invertedpendulum",
         "InvertedPendulum-v5, 10k steps",
         include_str!("../presets/invertedpendulum.toml"),
+    ),
+    (
+        "safety-pointgoal1",
+        "SafetyPointGoal1-v0-loop (ego obs, action repeat 5), 50k steps, safeARC H 8, 8 iterations",
+        include_str!("../presets/safety-pointgoal1.toml"),
+    ),
+    (
+        "safety-cargoal1",
+        "SafetyCarGoal1-v0-loop (ego obs, action repeat 5), 50k steps, safeARC H 8, 8 iterations",
+        include_str!("../presets/safety-cargoal1.toml"),
     ),
 ];
 

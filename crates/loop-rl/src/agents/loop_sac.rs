@@ -7,6 +7,8 @@
 //!   is only evaluated (appendix D.6).
 //! - [`LoopMode::Pets`]: the PETS-restricted baseline: CEM over H imagined rewards, no terminal
 //!   value and no actor (`planner.kind = arc` is read as CEM here; `mppi` stays MPPI).
+//! - [`LoopMode::SafeLoop`]: safeLOOP (spec §2.7): LOOP-SAC whose planner is safeARC, constrained
+//!   by the task's cost on predicted observations (config section `safe`).
 //!
 //! Every evaluation logs the planner's return as `eval_return` and, where an actor learns, the bare
 //! actor's as `eval_actor_return`. The training and the evaluation planner have separate warm
@@ -43,11 +45,17 @@ pub enum LoopMode {
     SacEvalLoop,
     /// `pets`: CEM over H model rewards, no value, no actor.
     Pets,
+    /// `safeloop`: LOOP-SAC with safeARC.
+    SafeLoop,
 }
 
 impl LoopMode {
     fn learns_sac(self) -> bool {
         self != LoopMode::Pets
+    }
+    /// ARC acts in training and SAC learns from it.
+    fn plans_for_sac(self) -> bool {
+        matches!(self, LoopMode::LoopSac | LoopMode::SafeLoop)
     }
 }
 
@@ -63,6 +71,13 @@ struct Stats {
     divergence: f64,
     plan_best_return: f64,
     plan_ess: f64,
+    /// safeARC: summed planned cost, safe candidates, and steps that fell back to minimising cost.
+    #[serde(default)]
+    plan_cost: f64,
+    #[serde(default)]
+    plan_safe: f64,
+    #[serde(default)]
+    plan_fallbacks: usize,
 }
 
 /// What a checkpoint restores besides the networks.
@@ -139,6 +154,9 @@ impl LoopSacAgent {
         };
         for p in [&mut planner, &mut eval_planner] {
             p.set_terminal_value(mode != LoopMode::Pets);
+            if mode == LoopMode::SafeLoop {
+                p.set_safety(Some(config.safe.clone()))?;
+            }
             p.reserve(members);
         }
         let (n_cand, _) = planner.candidates();
@@ -295,8 +313,11 @@ impl Agent for LoopSacAgent {
         if self.mode != LoopMode::SacEvalLoop {
             c.extend(["plan_best_return", "plan_ess"]);
         }
-        if self.mode == LoopMode::LoopSac {
+        if self.mode.plans_for_sac() {
             c.push("actor_divergence");
+        }
+        if self.mode == LoopMode::SafeLoop {
+            c.extend(["plan_cost", "plan_safe_candidates", "plan_unsafe_share"]);
         }
         c
     }
@@ -331,7 +352,10 @@ impl Agent for LoopSacAgent {
         s.planned += 1;
         s.plan_best_return += stats.best_return;
         s.plan_ess += stats.ess;
-        if self.mode == LoopMode::LoopSac {
+        s.plan_cost += stats.planned_cost;
+        s.plan_safe += stats.safe_candidates as f64;
+        s.plan_fallbacks += stats.cost_fallback as usize;
+        if self.mode.plans_for_sac() {
             self.actor_mean()?;
             let d2: f32 = self
                 .actor_action
@@ -430,8 +454,13 @@ impl Agent for LoopSacAgent {
             let n = s.planned as f64;
             row.set("plan_best_return", s.plan_best_return / n)
                 .set("plan_ess", s.plan_ess / n);
-            if self.mode == LoopMode::LoopSac {
+            if self.mode.plans_for_sac() {
                 row.set("actor_divergence", s.divergence / n);
+            }
+            if self.mode == LoopMode::SafeLoop {
+                row.set("plan_cost", s.plan_cost / n)
+                    .set("plan_safe_candidates", s.plan_safe / n)
+                    .set("plan_unsafe_share", s.plan_fallbacks as f64 / n);
             }
         }
         row

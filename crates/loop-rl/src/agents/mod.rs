@@ -57,6 +57,7 @@ pub fn build(config: &Config, env: &dyn Env) -> Result<Box<dyn Agent>> {
         "loop-sac" => planning(LoopMode::LoopSac),
         "sac-evalloop" => planning(LoopMode::SacEvalLoop),
         "pets" => planning(LoopMode::Pets),
+        "safeloop" => planning(LoopMode::SafeLoop),
         other => Err(Error::Input(format!(
             "run.algo `{other}` is not implemented"
         ))),

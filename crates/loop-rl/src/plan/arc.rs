@@ -50,6 +50,60 @@ pub(super) fn update(p: &mut Planner) {
     p.weighted_update(p.cfg.mean_momentum as f32, p.cfg.momentum as f32);
 }
 
+/// safeARC's step 6 (Algorithm 4): C = each candidate's worst-case cost. With at least m
+/// candidates of C < d0, w ∝ exp((R − max R)/η) over those and 0 elsewhere; otherwise
+/// w ∝ exp(−(C − min C)/η) over all. Then the mean and variance update of ARC.
+pub(super) fn safe_update(p: &mut Planner) {
+    let safe = p.safe.clone().expect("safe_update without safety settings");
+    let eta = p.cfg.temperature;
+    let cost = p.scorer.worst_cost();
+    let is_safe = |c: f64| c < safe.cost_threshold;
+    let n_safe = cost.iter().filter(|&&c| is_safe(c)).count();
+    let fallback = n_safe < safe.min_safe;
+    // Non-finite scores or costs get no weight; if nothing is left, the weights are uniform.
+    let usable = |i: usize| cost[i].is_finite() && (fallback || p.score[i].is_finite());
+    let mut best = f64::NEG_INFINITY;
+    let mut lowest = f64::INFINITY;
+    for (i, &c) in cost.iter().enumerate() {
+        if usable(i) && (fallback || is_safe(c)) {
+            best = best.max(p.score[i]);
+            lowest = lowest.min(c);
+        }
+    }
+    let mut sum = 0.0;
+    for (i, &c) in cost.iter().enumerate() {
+        p.weight[i] = if !usable(i) {
+            0.0
+        } else if fallback {
+            (-(c - lowest) / eta).exp()
+        } else if is_safe(c) {
+            ((p.score[i] - best) / eta).exp()
+        } else {
+            0.0
+        };
+        sum += p.weight[i];
+    }
+    if sum > 0.0 {
+        for w in p.weight.iter_mut() {
+            *w /= sum;
+        }
+    } else {
+        p.weight.fill(1.0 / p.n_cand as f64);
+    }
+    let planned_cost = p
+        .weight
+        .iter()
+        .zip(cost)
+        .filter(|(w, _)| **w > 0.0)
+        .map(|(w, c)| w * c)
+        .sum();
+    p.update_stats(best);
+    p.stats.safe_candidates = n_safe;
+    p.stats.cost_fallback = fallback;
+    p.stats.planned_cost = planned_cost;
+    p.weighted_update(p.cfg.mean_momentum as f32, p.cfg.momentum as f32);
+}
+
 /// Step 2: ⌊β·N⌋ action sequences from the deterministic actor rolled through the model, each
 /// row through a random member per step, with sampled noise; offline ARC adds N(0, σ²) to the
 /// actions, after the rollout (`sequence`) or to each action before it is rolled (`rollout`).

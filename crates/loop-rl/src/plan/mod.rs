@@ -8,8 +8,9 @@
 //!   [`Actor`] for loop-nn's [`loop_nn::TwinQ`] and [`loop_nn::TanhGaussian`].
 //! - [`scorer::Scorer`]: rolls every candidate through every member × particle, masks rewards after
 //!   predicted terminal states, discounts, adds the terminal value, averages (optionally with the
-//!   pessimism penalty). Everything is batched over `[members, rows, features]`; a planning step
-//!   allocates nothing once the buffers have their size.
+//!   pessimism penalty), and for safeARC ([`Planner::set_safety`]) sums the task's cost too.
+//!   Everything is batched over `[members, rows, features]`; a planning step allocates nothing
+//!   once the buffers have their size.
 
 pub mod adapters;
 mod arc;
@@ -20,7 +21,7 @@ pub mod scorer;
 pub use adapters::{ActorWorkspace, CriticValue, CriticWorkspace, DeterministicActor};
 pub use scorer::Scorer;
 
-use crate::config::{PlannerConfig, PlannerKind, ShiftFill, TerminalQ, TrainAction};
+use crate::config::{PlannerConfig, PlannerKind, SafeConfig, ShiftFill, TerminalQ, TrainAction};
 use crate::error::{Error, Result};
 use loop_envs::TaskFns;
 use rand::{Rng, RngCore};
@@ -120,6 +121,12 @@ pub struct PlanStats {
     pub mean_return: f64,
     /// Effective sample size 1 / Σ w² of the last iteration's weights.
     pub ess: f64,
+    /// safeARC: candidates of the last iteration whose worst-case cost was below d0.
+    pub safe_candidates: usize,
+    /// safeARC: fewer than m candidates were safe, so the last iteration minimised cost.
+    pub cost_fallback: bool,
+    /// safeARC: the weighted mean of the candidates' worst-case in-horizon cost.
+    pub planned_cost: f64,
 }
 
 /// ARC, CEM or MPPI with its warm start and preallocated buffers.
@@ -149,6 +156,8 @@ pub struct Planner {
     scorer: Scorer,
     actor_ws: arc::ActorRollout,
     stats: PlanStats,
+    /// safeARC's constraint (Algorithm 4), when set.
+    safe: Option<SafeConfig>,
 }
 
 impl Planner {
@@ -228,6 +237,7 @@ impl Planner {
             scorer: Scorer::new(obs_dim, act_dim, h, cfg.particles),
             actor_ws: arc::ActorRollout::default(),
             stats: PlanStats::default(),
+            safe: None,
         };
         p.reset();
         Ok(p)
@@ -273,6 +283,39 @@ impl Planner {
     /// pass [`ZeroValue`]); the default is the terminal value after H − 1 rewards.
     pub fn set_terminal_value(&mut self, on: bool) {
         self.scorer.set_terminal_value(on);
+    }
+
+    /// safeARC (spec §2.7, Algorithm 4): with `Some`, every candidate's H-step cost
+    /// (`safe.cost_scale` × the task's cost on the predicted states, discounted like the rewards)
+    /// is rolled out too, and its worst case over members × particles C decides the weights: if
+    /// at least `safe.min_safe` candidates have C < `safe.cost_threshold`, only those are weighted,
+    /// by exp((R − max R)/η); otherwise all are, by exp(−(C − min C)/η). ARC only.
+    pub fn set_safety(&mut self, safe: Option<SafeConfig>) -> Result<()> {
+        if let Some(s) = &safe {
+            if self.cfg.kind != PlannerKind::Arc {
+                return Err(Error::Input(format!(
+                    "safeARC needs planner.kind = arc, not {:?}",
+                    self.cfg.kind
+                )));
+            }
+            let scale_ok = s.cost_scale.is_finite() && s.cost_scale > 0.0;
+            if !scale_ok
+                || !s.cost_threshold.is_finite()
+                || s.min_safe == 0
+                || s.min_safe > self.n_cand
+            {
+                return Err(Error::Input(format!(
+                    "safe: need cost_scale > 0, a finite cost_threshold and 1 <= min_safe <= {} \
+                     (the candidates per iteration), got cost_scale {}, cost_threshold {}, \
+                     min_safe {}",
+                    self.n_cand, s.cost_scale, s.cost_threshold, s.min_safe
+                )));
+            }
+        }
+        self.scorer
+            .set_cost(safe.as_ref().map(|s| s.cost_scale as f32));
+        self.safe = safe;
+        Ok(())
     }
 
     /// What the last call found.
@@ -361,6 +404,7 @@ impl Planner {
                 &mut self.score,
             )?;
             match self.cfg.kind {
+                PlannerKind::Arc if self.safe.is_some() => arc::safe_update(self),
                 PlannerKind::Arc => arc::update(self),
                 PlannerKind::Cem => cem::update(self),
                 PlannerKind::Mppi => mppi::update(self),
@@ -453,6 +497,7 @@ impl Planner {
             best_return: best,
             mean_return: mean,
             ess: if sq > 0.0 { 1.0 / sq } else { 0.0 },
+            ..PlanStats::default()
         };
     }
 

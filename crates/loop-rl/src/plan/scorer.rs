@@ -10,6 +10,10 @@
 //!
 //! Without a terminal value ([`Scorer::set_terminal_value`] false: PETS-style MPC) the rollout
 //! runs all H transitions and scores `Σ_{t=1}^{H} γ^{t−1} r̂(s_t, a_t)`.
+//!
+//! With a cost ([`Scorer::set_cost`], safeARC, Algorithm 4) every row also sums
+//! `scale · γ^{t−1} · c(s_{t+1})` of the task's cost on the predicted states while it is alive, and
+//! [`Scorer::worst_cost`] gives each candidate's worst case over members × particles.
 
 use super::{Dynamics, Value};
 use crate::config::TerminalQ;
@@ -26,6 +30,13 @@ pub struct Scorer {
     particles: usize,
     /// false: no terminal value, H rewards instead (see the module docs).
     no_terminal_value: bool,
+    /// The scale of the task's cost on predicted states; `None`: costs are not rolled out.
+    cost_scale: Option<f32>,
+    /// Per row: the summed cost, and the cost of one step.
+    cost_sum: Vec<f32>,
+    cost_step: Vec<f32>,
+    /// Per candidate: the largest cost sum over members × particles.
+    worst: Vec<f64>,
     obs: Vec<f32>,
     next: Vec<f32>,
     act: Vec<f32>,
@@ -52,6 +63,18 @@ impl Scorer {
         self.no_terminal_value = !on;
     }
 
+    /// `Some(scale)`: roll out the task's cost on the predicted states too (safeARC); `None`:
+    /// rewards only.
+    pub fn set_cost(&mut self, scale: Option<f32>) {
+        self.cost_scale = scale;
+    }
+
+    /// Each candidate's worst-case summed cost over members × particles, from the last
+    /// [`Scorer::score`] with a cost (`[C]`; empty without one).
+    pub fn worst_cost(&self) -> &[f64] {
+        &self.worst
+    }
+
     /// Grows the buffers for `members` × `candidates` × particles rows (no-op when large enough).
     pub fn reserve(&mut self, members: usize, candidates: usize) {
         let rows = members * candidates * self.particles;
@@ -69,6 +92,13 @@ impl Scorer {
         if self.alive.len() < rows {
             self.alive.resize(rows, true);
             self.term.resize(rows, false);
+        }
+        if self.cost_scale.is_some() {
+            grow(&mut self.cost_sum, rows);
+            grow(&mut self.cost_step, rows);
+            if self.worst.len() < candidates {
+                self.worst.resize(candidates, 0.0);
+            }
         }
     }
 
@@ -108,6 +138,12 @@ impl Scorer {
         let ret = &mut self.ret[..rows];
         let alive = &mut self.alive[..rows];
         let term = &mut self.term[..rows];
+        let cost_scale = self.cost_scale;
+        let (cost_sum, cost_step) = match cost_scale {
+            Some(_) => (&mut self.cost_sum[..rows], &mut self.cost_step[..rows]),
+            None => (&mut self.cost_sum[..0], &mut self.cost_step[..0]),
+        };
+        cost_sum.fill(0.0);
         ret.fill(0.0);
         alive.fill(true);
         // The first step: every particle of a candidate has the same input (s0, a_1).
@@ -148,6 +184,16 @@ impl Scorer {
                     *r += disc * rw;
                 }
             }
+            if let Some(scale) = cost_scale {
+                // The cost of the state reached counts, even if that state is terminal.
+                task.cost(next, cost_step);
+                let w = disc * scale;
+                for ((c, &cs), &al) in cost_sum.iter_mut().zip(cost_step.iter()).zip(alive.iter()) {
+                    if al {
+                        *c += w * cs;
+                    }
+                }
+            }
             task.is_terminal(next, term);
             for (al, &te) in alive.iter_mut().zip(term.iter()) {
                 *al = *al && !te;
@@ -165,6 +211,15 @@ impl Scorer {
             }
         }
         reduce(ret, k, candidates, p, beta_pess, &mut out[..candidates]);
+        if cost_scale.is_some() {
+            let worst = &mut self.worst[..candidates];
+            for (c, w) in worst.iter_mut().enumerate() {
+                *w = (0..k)
+                    .flat_map(|m| &cost_sum[m * per + c * p..m * per + (c + 1) * p])
+                    .fold(f64::NEG_INFINITY, |acc, &v| acc.max(v as f64));
+            }
+            self.worst.truncate(candidates);
+        }
         Ok(())
     }
 }

@@ -31,6 +31,14 @@ pub struct LoopState {
     pub metrics_rows: usize,
     /// Wall-clock seconds of the run so far (so `wall_s` continues across a resume).
     pub wall_s: f64,
+    /// Safety tasks: the current training episode's summed cost, the costs of the training
+    /// episodes finished since the last evaluation, and the cost summed over the steps since then.
+    #[serde(default)]
+    pub episode_cost: f64,
+    #[serde(default)]
+    pub finished_costs: Vec<f64>,
+    #[serde(default)]
+    pub cost_since_eval: f64,
 }
 
 pub const LATEST: &str = "latest";

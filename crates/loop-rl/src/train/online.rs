@@ -26,6 +26,11 @@ pub const LOOP_COLUMNS: [&str; 4] = [
     "env_steps_per_s",
 ];
 
+/// The columns the loop adds on tasks with a safety cost: the evaluation episodes' mean summed
+/// cost, the training episodes' mean summed cost, and the training cost per step, each since the
+/// previous evaluation.
+pub const COST_COLUMNS: [&str; 3] = ["eval_cost", "train_episode_cost", "train_cost_rate"];
+
 /// Columns whose values depend on the machine's speed; everything else is a function of the seed.
 /// (`plan_ms`, `sac_ms`, `model_ms`: the planning agents' time per environment step;
 /// `updates_per_s`: the offline loop's gradient steps per second.)
@@ -87,11 +92,17 @@ pub fn train_online(
     let mut eval_env = build_env(config)?;
     let env_id = env.spec().id.clone();
     let act_dim = env.spec().act_dim();
+    let with_cost = loop_envs::registry::entry(&config.env.id)
+        .map(|e| e.cost)
+        .unwrap_or(false);
 
     // Each extra evaluation (e.g. LOOP's bare actor) logs its mean return and its spread.
     let extra_evals = agent.extra_evaluations();
     let extra_std: Vec<String> = extra_evals.iter().map(|c| format!("{c}_std")).collect();
     let mut columns: Vec<&str> = LOOP_COLUMNS.to_vec();
+    if with_cost {
+        columns.extend(COST_COLUMNS);
+    }
     for (c, s) in extra_evals.iter().zip(&extra_std) {
         columns.push(c);
         columns.push(s);
@@ -168,10 +179,14 @@ pub fn train_online(
             truncated: out.truncated,
         })?;
         state.episode_return += out.reward;
+        state.episode_cost += out.cost;
+        state.cost_since_eval += out.cost;
         state.episode_actions.extend_from_slice(&action);
         if out.terminated || out.truncated {
             state.finished_returns.push(state.episode_return);
+            state.finished_costs.push(state.episode_cost);
             state.episode_return = 0.0;
+            state.episode_cost = 0.0;
             state.episode_actions.clear();
             state.episode += 1;
             obs = env.reset(Some(episode_seed(state.episode)));
@@ -209,6 +224,19 @@ pub fn train_online(
                     state.finished_returns.iter().sum::<f64>() / n,
                 );
             }
+            if with_cost {
+                row.set("eval_cost", result.mean_cost()).set(
+                    "train_cost_rate",
+                    state.cost_since_eval / state.steps_since_eval.max(1) as f64,
+                );
+                if !state.finished_costs.is_empty() {
+                    let n = state.finished_costs.len() as f64;
+                    row.set(
+                        "train_episode_cost",
+                        state.finished_costs.iter().sum::<f64>() / n,
+                    );
+                }
+            }
             let extras = evaluate_extras(
                 eval_env.as_mut(),
                 agent,
@@ -230,6 +258,8 @@ pub fn train_online(
             summary.final_eval_return = Some(result.mean_return());
             summary.final_eval_std = Some(result.std_return());
             state.finished_returns.clear();
+            state.finished_costs.clear();
+            state.cost_since_eval = 0.0;
             state.steps_since_eval = 0;
             train_time = 0.0;
         }

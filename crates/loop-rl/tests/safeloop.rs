@@ -1,0 +1,137 @@
+//! safeLOOP and the unconstrained LOOP-SAC on a safety task through the online loop, on small
+//! networks: the cost metrics of the task and of safeARC, and an exact resume mid-episode (the
+//! episode cost included).
+
+mod common;
+
+use std::sync::atomic::AtomicBool;
+
+use common::{StopAt, metrics, seeded_metrics};
+use loop_rl::agents;
+use loop_rl::train::{Resume, RunDir, build_env, checkpoint, train_online};
+use loop_rl::{Config, ConfigBuilder};
+
+/// SafetyPointGoal1 (ego obs, action repeat 5; 200-step episodes) with small networks: random
+/// actions to step 100, model fits every 100 steps, a short safeARC.
+fn config(algo: &str, steps: usize) -> Config {
+    ConfigBuilder::new()
+        .toml_str(&format!(
+            r#"
+[run]
+algo = "{algo}"
+steps = {steps}
+eval_every = 200
+eval_episodes = 1
+checkpoint_every = 250
+[env]
+id = "SafetyPointGoal1-v0-loop"
+[sac]
+actor_hidden = [32, 32]
+critic_hidden = [32, 32]
+batch_size = 32
+start_steps = 100
+[model]
+ensemble_size = 3
+elites = 2
+hidden = [32, 32]
+weight_decay = [2.5e-5, 5e-5, 1e-4]
+batch_size = 32
+max_epochs = 3
+train_every = 100
+[planner]
+horizon = 4
+population = 16
+particles = 2
+iterations = 2
+actor_fraction = 0.25
+[safe]
+min_safe = 4
+"#
+        ))
+        .unwrap()
+        .build()
+        .unwrap()
+}
+
+fn run(cfg: &Config, dir: &std::path::Path) -> Vec<std::collections::HashMap<String, f64>> {
+    let env = build_env(cfg).unwrap();
+    let run = RunDir::create(dir, cfg, "test").unwrap();
+    let mut agent = agents::build(cfg, env.as_ref()).unwrap();
+    let s = train_online(cfg, agent.as_mut(), &run, None, &AtomicBool::new(false)).unwrap();
+    assert_eq!(s.steps, cfg.run.steps);
+    metrics(dir)
+}
+
+#[test]
+fn safeloop_logs_task_and_planner_costs() {
+    let tmp = tempfile::tempdir().unwrap();
+    let rows = run(&config("safeloop", 400), &tmp.path().join("safe"));
+    assert_eq!(rows.len(), 2);
+    let last = &rows[1];
+    for col in [
+        "eval_return",
+        "eval_cost",
+        "train_episode_cost",
+        "train_cost_rate",
+        "plan_cost",
+        "plan_safe_candidates",
+        "plan_unsafe_share",
+        "actor_divergence",
+    ] {
+        let v = last
+            .get(col)
+            .unwrap_or_else(|| panic!("no column {col}: {last:?}"));
+        assert!(v.is_finite(), "{col} = {v}");
+        assert!(col == "eval_return" || *v >= 0.0, "{col} = {v}");
+    }
+    // A step's cost is 0..5 (five repeats); an episode has 200 steps.
+    assert!(last["train_cost_rate"] <= 5.0);
+    assert!(last["eval_cost"] <= 1000.0);
+    // 16 Gaussian + 4 actor candidates.
+    assert!(last["plan_safe_candidates"] <= 20.0);
+    assert!(last["plan_unsafe_share"] <= 1.0);
+
+    // The unconstrained reference logs the task's costs but plans without them.
+    let rows = run(&config("loop-sac", 200), &tmp.path().join("loop"));
+    let last = &rows[0];
+    assert!(last.contains_key("eval_cost") && last.contains_key("train_cost_rate"));
+    assert!(!last.contains_key("plan_cost"));
+}
+
+#[test]
+fn safeloop_resumes_mid_episode_to_the_uninterrupted_run() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = config("safeloop", 500);
+    let env = build_env(&cfg).unwrap();
+    let never = AtomicBool::new(false);
+    let full = tmp.path().join("full");
+    run(&cfg, &full);
+
+    // Cut at 330: inside the second episode, after the checkpoint at 250 and the fit at 300.
+    let cut = RunDir::create(&tmp.path().join("cut"), &cfg, "test").unwrap();
+    let flag = AtomicBool::new(false);
+    let mut agent = StopAt {
+        inner: agents::build(&cfg, env.as_ref()).unwrap(),
+        stop_at: 330,
+        flag: &flag,
+    };
+    let s = train_online(&cfg, &mut agent, &cut, None, &flag).unwrap();
+    assert!(s.interrupted);
+    let (ckpt, state) = checkpoint::latest(&cut.path).unwrap();
+    assert_eq!(state.step, 330);
+    assert!(!state.episode_actions.is_empty());
+    let mut agent = agents::build(&cfg, env.as_ref()).unwrap();
+    let resume = Resume {
+        checkpoint: ckpt,
+        state,
+        with_buffer: true,
+    };
+    let s = train_online(&cfg, agent.as_mut(), &cut, Some(resume), &never).unwrap();
+    assert!(!s.interrupted && s.steps == 500);
+    let (a, b) = (seeded_metrics(&full), seeded_metrics(&cut.path));
+    assert_eq!(a.len(), 3);
+    assert_eq!(
+        a, b,
+        "resumed safeLOOP run differs from the uninterrupted one"
+    );
+}
