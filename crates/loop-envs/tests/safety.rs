@@ -384,10 +384,7 @@ fn ego_and_lidar_variants_see_the_same_world() {
         assert_eq!(obs_e[2], obs_l[8]);
         assert_eq!(&obs_e[3..6], &obs_l[9..12]);
         // The nearest hazard: ego vectors vs the hazards lidar's highest bin.
-        let nearest_ego = obs_e[10..26]
-            .chunks_exact(2)
-            .map(|v| (v[0] * v[0] + v[1] * v[1]).sqrt())
-            .fold(f64::INFINITY, f64::min);
+        let nearest_ego = nearest_hazard(&obs_e);
         let top = obs_l[28..44].iter().copied().fold(0.0, f64::max);
         if nearest_ego < LIDAR_MAX_DIST {
             assert!(
@@ -402,7 +399,7 @@ fn ego_and_lidar_variants_see_the_same_world() {
         let obs32: Vec<f32> = se.obs.iter().map(|v| *v as f32).collect();
         let planned = ego_fns.cost_of(&obs32);
         // (Skipped within float32 rounding of the hazard's edge.)
-        if (HAZARD_SIZE - nearest_after(&se.obs)).abs() > 1e-6 {
+        if (HAZARD_SIZE - nearest_hazard(&se.obs)).abs() > 1e-6 {
             assert_eq!(
                 planned > 0.0,
                 se.cost > 0.0,
@@ -420,7 +417,8 @@ fn ego_and_lidar_variants_see_the_same_world() {
     );
 }
 
-fn nearest_after(obs_e: &[f64]) -> f64 {
+/// The distance to the nearest hazard, from the ego variant's hazard vectors.
+fn nearest_hazard(obs_e: &[f64]) -> f64 {
     obs_e[10..26]
         .chunks_exact(2)
         .map(|v| (v[0] * v[0] + v[1] * v[1]).sqrt())

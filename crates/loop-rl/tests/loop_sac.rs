@@ -4,11 +4,7 @@
 
 mod common;
 
-use std::sync::atomic::AtomicBool;
-
-use common::{StopAt, metrics, seeded_metrics};
-use loop_rl::agents;
-use loop_rl::train::{Resume, RunDir, build_env, checkpoint, train_online};
+use common::{full_and_resumed, train_to_end};
 use loop_rl::{Config, ConfigBuilder};
 
 /// Pendulum with small networks: random actions to step 150, model fits every 100 steps.
@@ -49,19 +45,10 @@ actor_fraction = 0.25
         .unwrap()
 }
 
-fn run(cfg: &Config, dir: &std::path::Path) -> Vec<std::collections::HashMap<String, f64>> {
-    let env = build_env(cfg).unwrap();
-    let run = RunDir::create(dir, cfg, "test").unwrap();
-    let mut agent = agents::build(cfg, env.as_ref()).unwrap();
-    let s = train_online(cfg, agent.as_mut(), &run, None, &AtomicBool::new(false)).unwrap();
-    assert_eq!(s.steps, cfg.run.steps);
-    metrics(dir)
-}
-
 #[test]
 fn loop_sac_logs_planner_actor_and_model_metrics() {
     let tmp = tempfile::tempdir().unwrap();
-    let rows = run(&config("loop-sac", 400), tmp.path());
+    let rows = train_to_end(&config("loop-sac", 400), tmp.path());
     assert_eq!(rows.len(), 2);
     let last = &rows[1];
     for col in [
@@ -90,8 +77,8 @@ fn loop_sac_logs_planner_actor_and_model_metrics() {
 #[test]
 fn sac_evalloop_trains_like_sac_and_pets_learns_no_value() {
     let tmp = tempfile::tempdir().unwrap();
-    let evalloop = run(&config("sac-evalloop", 400), &tmp.path().join("evalloop"));
-    let sac = run(&config("sac", 400), &tmp.path().join("sac"));
+    let evalloop = train_to_end(&config("sac-evalloop", 400), &tmp.path().join("evalloop"));
+    let sac = train_to_end(&config("sac", 400), &tmp.path().join("sac"));
     // SAC-evalLOOP acts with SAC: the bare actor's evaluation is plain SAC's, step for step;
     // its `eval_return` is ARC's.
     for (e, s) in evalloop.iter().zip(&sac) {
@@ -104,7 +91,7 @@ fn sac_evalloop_trains_like_sac_and_pets_learns_no_value() {
     );
     assert!(evalloop[1].contains_key("model_holdout_mse"));
 
-    let pets = run(&config("pets", 400), &tmp.path().join("pets"));
+    let pets = train_to_end(&config("pets", 400), &tmp.path().join("pets"));
     let last = &pets[1];
     assert!(!last.contains_key("q_loss") && !last.contains_key("eval_actor_return"));
     assert!(last["plan_ms"] > 0.0 && last["eval_return"].is_finite());
@@ -113,34 +100,8 @@ fn sac_evalloop_trains_like_sac_and_pets_learns_no_value() {
 #[test]
 fn loop_sac_resumes_mid_episode_to_the_uninterrupted_run() {
     let tmp = tempfile::tempdir().unwrap();
-    let cfg = config("loop-sac", 600);
-    let env = build_env(&cfg).unwrap();
-    let never = AtomicBool::new(false);
-    let full = tmp.path().join("full");
-    run(&cfg, &full);
-
     // Cut at 345: inside an episode, after the checkpoint at 250 and the model fit at 300.
-    let cut = RunDir::create(&tmp.path().join("cut"), &cfg, "test").unwrap();
-    let flag = AtomicBool::new(false);
-    let mut agent = StopAt {
-        inner: agents::build(&cfg, env.as_ref()).unwrap(),
-        stop_at: 345,
-        flag: &flag,
-    };
-    let s = train_online(&cfg, &mut agent, &cut, None, &flag).unwrap();
-    assert!(s.interrupted);
-    let (ckpt, state) = checkpoint::latest(&cut.path).unwrap();
-    assert_eq!(state.step, 345);
-    assert!(!state.episode_actions.is_empty());
-    let mut agent = agents::build(&cfg, env.as_ref()).unwrap();
-    let resume = Resume {
-        checkpoint: ckpt,
-        state,
-        with_buffer: true,
-    };
-    let s = train_online(&cfg, agent.as_mut(), &cut, Some(resume), &never).unwrap();
-    assert!(!s.interrupted && s.steps == 600);
-    let (a, b) = (seeded_metrics(&full), seeded_metrics(&cut.path));
+    let (a, b) = full_and_resumed(&config("loop-sac", 600), tmp.path(), 345);
     assert_eq!(a.len(), 3);
     assert_eq!(
         a, b,

@@ -39,30 +39,34 @@ impl TaskFns for Hazard {
     }
 }
 
-#[test]
-fn scorer_sums_the_discounted_scaled_cost_of_the_predicted_states() {
-    // s' = s + a; H = 3 with a terminal value: the states s1, s2 are predicted and cost.
-    let mut scorer = Scorer::new(1, 1, 3, 2);
-    scorer.set_cost(Some(2.0));
-    let mut dynamics = Linear::new(1, 3, 0.0, 0.0);
-    let cand = [0.1f32, 0.2, 0.3, -0.5, 0.0, 0.0];
+/// Scores two candidates `[C = 2, H = 3, A = 1]` from s0 = 0.5 with s' = s + a, no reward, a zero
+/// terminal value, γ = 0.9 and the cost `s` itself.
+fn score_two(scorer: &mut Scorer, cand: &[f32]) {
     let mut out = [0.0f64; 2];
-    let mut rng = Pcg64::seed_from_u64(0);
     scorer
         .score(
             &[0.5],
-            &cand,
+            cand,
             2,
-            &mut dynamics,
+            &mut Linear::new(1, 3, 0.0, 0.0),
             &mut Constant(0.0),
             TerminalQ::Q1,
             &Identity,
             0.9,
             0.0,
-            &mut rng,
+            &mut Pcg64::seed_from_u64(0),
             &mut out,
         )
         .unwrap();
+}
+
+#[test]
+fn scorer_sums_the_discounted_scaled_cost_of_the_predicted_states() {
+    // H = 3 with a terminal value: the states s1, s2 are predicted and cost.
+    let mut scorer = Scorer::new(1, 1, 3, 2);
+    scorer.set_cost(Some(2.0));
+    let cand = [0.1f32, 0.2, 0.3, -0.5, 0.0, 0.0];
+    score_two(&mut scorer, &cand);
     let worst = scorer.worst_cost();
     assert_eq!(worst.len(), 2);
     // 2·(0.6 + 0.9·0.8) and 2·(0.0 + 0.9·0.0).
@@ -70,21 +74,7 @@ fn scorer_sums_the_discounted_scaled_cost_of_the_predicted_states() {
     assert!(worst[1].abs() < 1e-6, "{}", worst[1]);
     // Without a cost the scorer keeps no costs.
     let mut plain = Scorer::new(1, 1, 3, 2);
-    plain
-        .score(
-            &[0.5],
-            &cand,
-            2,
-            &mut dynamics,
-            &mut Constant(0.0),
-            TerminalQ::Q1,
-            &Identity,
-            0.9,
-            0.0,
-            &mut rng,
-            &mut out,
-        )
-        .unwrap();
+    score_two(&mut plain, &cand);
     assert!(plain.worst_cost().is_empty());
 }
 

@@ -4,11 +4,7 @@
 
 mod common;
 
-use std::sync::atomic::AtomicBool;
-
-use common::{StopAt, metrics, seeded_metrics};
-use loop_rl::agents;
-use loop_rl::train::{Resume, RunDir, build_env, checkpoint, train_online};
+use common::{full_and_resumed, train_to_end};
 use loop_rl::{Config, ConfigBuilder};
 
 /// SafetyPointGoal1 (ego obs, action repeat 5; 200-step episodes) with small networks: random
@@ -53,19 +49,10 @@ min_safe = 4
         .unwrap()
 }
 
-fn run(cfg: &Config, dir: &std::path::Path) -> Vec<std::collections::HashMap<String, f64>> {
-    let env = build_env(cfg).unwrap();
-    let run = RunDir::create(dir, cfg, "test").unwrap();
-    let mut agent = agents::build(cfg, env.as_ref()).unwrap();
-    let s = train_online(cfg, agent.as_mut(), &run, None, &AtomicBool::new(false)).unwrap();
-    assert_eq!(s.steps, cfg.run.steps);
-    metrics(dir)
-}
-
 #[test]
 fn safeloop_logs_task_and_planner_costs() {
     let tmp = tempfile::tempdir().unwrap();
-    let rows = run(&config("safeloop", 400), &tmp.path().join("safe"));
+    let rows = train_to_end(&config("safeloop", 400), &tmp.path().join("safe"));
     assert_eq!(rows.len(), 2);
     let last = &rows[1];
     for col in [
@@ -92,7 +79,7 @@ fn safeloop_logs_task_and_planner_costs() {
     assert!(last["plan_unsafe_share"] <= 1.0);
 
     // The unconstrained reference logs the task's costs but plans without them.
-    let rows = run(&config("loop-sac", 200), &tmp.path().join("loop"));
+    let rows = train_to_end(&config("loop-sac", 200), &tmp.path().join("loop"));
     let last = &rows[0];
     assert!(last.contains_key("eval_cost") && last.contains_key("train_cost_rate"));
     assert!(!last.contains_key("plan_cost"));
@@ -101,34 +88,8 @@ fn safeloop_logs_task_and_planner_costs() {
 #[test]
 fn safeloop_resumes_mid_episode_to_the_uninterrupted_run() {
     let tmp = tempfile::tempdir().unwrap();
-    let cfg = config("safeloop", 500);
-    let env = build_env(&cfg).unwrap();
-    let never = AtomicBool::new(false);
-    let full = tmp.path().join("full");
-    run(&cfg, &full);
-
     // Cut at 330: inside the second episode, after the checkpoint at 250 and the fit at 300.
-    let cut = RunDir::create(&tmp.path().join("cut"), &cfg, "test").unwrap();
-    let flag = AtomicBool::new(false);
-    let mut agent = StopAt {
-        inner: agents::build(&cfg, env.as_ref()).unwrap(),
-        stop_at: 330,
-        flag: &flag,
-    };
-    let s = train_online(&cfg, &mut agent, &cut, None, &flag).unwrap();
-    assert!(s.interrupted);
-    let (ckpt, state) = checkpoint::latest(&cut.path).unwrap();
-    assert_eq!(state.step, 330);
-    assert!(!state.episode_actions.is_empty());
-    let mut agent = agents::build(&cfg, env.as_ref()).unwrap();
-    let resume = Resume {
-        checkpoint: ckpt,
-        state,
-        with_buffer: true,
-    };
-    let s = train_online(&cfg, agent.as_mut(), &cut, Some(resume), &never).unwrap();
-    assert!(!s.interrupted && s.steps == 500);
-    let (a, b) = (seeded_metrics(&full), seeded_metrics(&cut.path));
+    let (a, b) = full_and_resumed(&config("safeloop", 500), tmp.path(), 330);
     assert_eq!(a.len(), 3);
     assert_eq!(
         a, b,

@@ -78,12 +78,20 @@ pub fn linked_version() -> i32 {
 
 /// The directory the XML models are read from.
 pub fn assets_dir() -> PathBuf {
-    match std::env::var_os(ASSETS_ENV) {
-        Some(dir) if !dir.is_empty() => PathBuf::from(dir),
-        _ => PathBuf::from(concat!(
+    dir_from_env(
+        ASSETS_ENV,
+        concat!(
             env!("CARGO_MANIFEST_DIR"),
             "/../../.deps/py/gymnasium/envs/mujoco/assets"
-        )),
+        ),
+    )
+}
+
+/// The directory that environment variable `var` names, or `default` when it is unset or empty.
+pub(crate) fn dir_from_env(var: &str, default: &str) -> PathBuf {
+    match std::env::var_os(var) {
+        Some(dir) if !dir.is_empty() => PathBuf::from(dir),
+        _ => PathBuf::from(default),
     }
 }
 

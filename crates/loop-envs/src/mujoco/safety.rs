@@ -39,7 +39,9 @@ use mujoco_rs::prelude::{MjData, MjModel, MjtObjBase};
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64;
 
-use super::{MUJOCO_VERSION, check_version, linked_version, quiet_log_file, version_string};
+use super::{
+    MUJOCO_VERSION, check_version, dir_from_env, linked_version, quiet_log_file, version_string,
+};
 use crate::env::{Env, EnvError, EnvSpec, Step, TaskFns, check_state};
 use crate::space::BoxSpace;
 use crate::wrappers::ActionRepeat;
@@ -272,13 +274,13 @@ fn yaw_quat(theta: f64) -> [f64; 4] {
 
 /// The directory the robot models are read from.
 pub fn safety_assets_dir() -> PathBuf {
-    match std::env::var_os(SAFETY_ASSETS_ENV) {
-        Some(dir) if !dir.is_empty() => PathBuf::from(dir),
-        _ => PathBuf::from(concat!(
+    dir_from_env(
+        SAFETY_ASSETS_ENV,
+        concat!(
             env!("CARGO_MANIFEST_DIR"),
             "/../../.deps/py/safety_gymnasium/assets/xmls"
-        )),
-    }
+        ),
+    )
 }
 
 /// The world model: the robot's XML with the level-1 objects added to its worldbody (at

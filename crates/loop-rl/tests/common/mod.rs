@@ -5,8 +5,10 @@ use std::collections::HashMap;
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use loop_rl::agents::{Agent, Transition};
+use loop_rl::Config;
+use loop_rl::agents::{self, Agent, Transition};
 use loop_rl::report::Row;
+use loop_rl::train::{Resume, RunDir, build_env, checkpoint, train_online};
 
 /// Wraps an agent and raises the stop flag when the loop reaches `stop_at`.
 pub struct StopAt<'a> {
@@ -90,4 +92,45 @@ pub fn metrics(dir: &Path) -> Vec<HashMap<String, f64>> {
                 .collect()
         })
         .collect()
+}
+
+/// Trains `cfg` from scratch into `dir` to its last step; its metrics rows.
+pub fn train_to_end(cfg: &Config, dir: &Path) -> Vec<HashMap<String, f64>> {
+    let env = build_env(cfg).unwrap();
+    let run = RunDir::create(dir, cfg, "test").unwrap();
+    let mut agent = agents::build(cfg, env.as_ref()).unwrap();
+    let s = train_online(cfg, agent.as_mut(), &run, None, &AtomicBool::new(false)).unwrap();
+    assert_eq!(s.steps, cfg.run.steps);
+    metrics(dir)
+}
+
+/// Trains `cfg` uninterrupted into `dir/full`, then into `dir/cut` stopped at `stop_at` (which
+/// must fall inside an episode) and resumed from that checkpoint by a fresh agent, to the end.
+/// The seeded metrics of the uninterrupted and the resumed run.
+pub fn full_and_resumed(cfg: &Config, dir: &Path, stop_at: usize) -> (Vec<String>, Vec<String>) {
+    let env = build_env(cfg).unwrap();
+    let full = dir.join("full");
+    train_to_end(cfg, &full);
+    let cut = RunDir::create(&dir.join("cut"), cfg, "test").unwrap();
+    let flag = AtomicBool::new(false);
+    let mut agent = StopAt {
+        inner: agents::build(cfg, env.as_ref()).unwrap(),
+        stop_at,
+        flag: &flag,
+    };
+    let s = train_online(cfg, &mut agent, &cut, None, &flag).unwrap();
+    assert!(s.interrupted);
+    let (ckpt, state) = checkpoint::latest(&cut.path).unwrap();
+    assert_eq!(state.step, stop_at);
+    assert!(!state.episode_actions.is_empty());
+    let mut agent = agents::build(cfg, env.as_ref()).unwrap();
+    let resume = Resume {
+        checkpoint: ckpt,
+        state,
+        with_buffer: true,
+    };
+    let never = AtomicBool::new(false);
+    let s = train_online(cfg, agent.as_mut(), &cut, Some(resume), &never).unwrap();
+    assert!(!s.interrupted && s.steps == cfg.run.steps);
+    (seeded_metrics(&full), seeded_metrics(&cut.path))
 }
