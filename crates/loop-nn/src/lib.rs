@@ -1,9 +1,10 @@
 //! Networks for loop-rl on candle (see issue "Networks on candle").
 //!
 //! Building blocks only: [`Mlp`], [`EnsembleMlp`] (weights `[E, in, out]`, one batched matmul
-//! per layer), the [`TanhGaussian`] actor head, [`TwinQ`] critics with polyak-averaged targets,
-//! [`Adam`] with per-group weight decay, the ensemble's [`LogVarBounds`] and Gaussian NLL, and
-//! safetensors checkpoints through [`Params`].
+//! per layer), the [`TanhGaussian`] actor head, the on-policy [`DiagGaussian`] actor, [`TwinQ`]
+//! critics with polyak-averaged targets, [`Adam`] with per-group weight decay and
+//! [`clip_grad_norm`], the ensemble's [`LogVarBounds`] and Gaussian NLL, and safetensors
+//! checkpoints through [`Params`].
 //!
 //! On a CPU device with f32 tensors, the layers run fused kernels (linear + bias + activation in
 //! one pass, forward and backward, registered as candle custom ops so autograd works); anywhere
@@ -13,6 +14,7 @@
 pub mod actor;
 pub mod critic;
 pub mod ensemble;
+pub mod gaussian;
 pub mod kernels;
 pub mod loss;
 pub mod mlp;
@@ -24,9 +26,10 @@ pub use actor::{PolicySample, TanhGaussian};
 pub use candle_core::{DType, Device, Tensor, Var};
 pub use critic::TwinQ;
 pub use ensemble::{EnsembleMlp, InferenceWorkspace};
+pub use gaussian::DiagGaussian;
 pub use loss::{LogVarBounds, gaussian_nll};
 pub use mlp::Mlp;
-pub use optim::{Adam, AdamConfig, ParamGroup};
+pub use optim::{Adam, AdamConfig, ParamGroup, clip_grad_norm};
 pub use params::{Params, init_rng};
 
 use std::cell::Cell;

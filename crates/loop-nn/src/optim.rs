@@ -266,6 +266,39 @@ impl InplaceOp2 for PolyakOp {
     }
 }
 
+/// Scales the gradients of `vars` in `grads` so that their joint L2 norm is at most `max_norm`,
+/// with PyTorch's `clip_grad_norm_` rule: every gradient times `max_norm / (norm + 1e-6)` when
+/// that factor is below 1. Variables without a gradient are skipped. Returns the norm before
+/// clipping.
+pub fn clip_grad_norm(grads: &mut GradStore, vars: &[Var], max_norm: f64) -> Result<f64> {
+    if !(max_norm.is_finite() && max_norm > 0.0) {
+        return Err(Error::Config(format!(
+            "max gradient norm must be a positive number, got {max_norm}"
+        )));
+    }
+    let mut sq = 0.0f64;
+    for var in vars {
+        if let Some(g) = grads.get(var.as_tensor()) {
+            sq += g
+                .to_dtype(candle_core::DType::F64)?
+                .sqr()?
+                .sum_all()?
+                .to_scalar::<f64>()?;
+        }
+    }
+    let norm = sq.sqrt();
+    let factor = max_norm / (norm + 1e-6);
+    if factor < 1.0 {
+        for var in vars {
+            if let Some(g) = grads.get(var.as_tensor()) {
+                let scaled = (g * factor)?;
+                grads.insert(var.as_tensor(), scaled);
+            }
+        }
+    }
+    Ok(norm)
+}
+
 /// `target <- (1 - tau) target + tau source`, in place.
 pub fn polyak_update(target: &Var, source: &Var, tau: f64) -> Result<()> {
     if target.dims() != source.dims() {

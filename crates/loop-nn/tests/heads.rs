@@ -213,3 +213,66 @@ fn log_prob_of_a_sampled_action_is_the_samples_log_prob() {
     );
     assert!(lp[0].is_finite(), "{lp:?}");
 }
+
+#[test]
+fn diag_gaussian_log_prob_entropy_and_kl_match_closed_forms() {
+    use loop_nn::{Activation, DiagGaussian};
+    let mut rng = init_rng(4);
+    let new =
+        DiagGaussian::new(3, &[16], 2, Activation::Tanh, -0.3, &Device::Cpu, &mut rng).unwrap();
+    let obs = randn(&[32, 3], 5);
+    let act = randn(&[32, 2], 6);
+    let mean_t = new.mean(&obs).unwrap();
+    let lp = flat(&new.log_prob(&mean_t, &act).unwrap());
+    let (mean, a) = (flat(&mean_t), flat(&act));
+    let sd = (-0.3f64).exp();
+    let ln2pi = (2.0 * std::f64::consts::PI).ln();
+    for r in 0..32 {
+        let direct: f64 = (0..2)
+            .map(|j| {
+                let z = (a[r * 2 + j] as f64 - mean[r * 2 + j] as f64) / sd;
+                -0.5 * z * z - sd.ln() - 0.5 * ln2pi
+            })
+            .sum();
+        assert!(
+            (lp[r] as f64 - direct).abs() < 1e-5,
+            "row {r}: {} vs {direct}",
+            lp[r]
+        );
+    }
+    let h = new.entropy().unwrap().to_scalar::<f32>().unwrap() as f64;
+    assert!((h - 2.0 * (0.5 + 0.5 * ln2pi + sd.ln())).abs() < 1e-5);
+    // KL(old ‖ new) for diagonal Gaussians, with an old policy of other means and spreads.
+    let old_mean = randn(&[32, 2], 7);
+    let old_ls = Tensor::new(&[0.2f32, -0.5], &Device::Cpu).unwrap();
+    let kl = flat(&new.kl_from(&old_mean, &old_ls, &mean_t).unwrap());
+    let om = flat(&old_mean);
+    for r in 0..32 {
+        let direct: f64 = [0.2f64, -0.5]
+            .iter()
+            .enumerate()
+            .map(|(j, ls_o)| {
+                let (so, mo, mn) = (ls_o.exp(), om[r * 2 + j] as f64, mean[r * 2 + j] as f64);
+                (sd / so).ln() + (so * so + (mo - mn).powi(2)) / (2.0 * sd * sd) - 0.5
+            })
+            .sum();
+        assert!(
+            (kl[r] as f64 - direct).abs() < 1e-4,
+            "row {r}: {} vs {direct}",
+            kl[r]
+        );
+    }
+    // The KL of a policy with itself is zero, and log_std gets a gradient from log_prob.
+    let ls = new.log_std().as_tensor().detach();
+    let self_kl = flat(&new.kl_from(&mean_t.detach(), &ls, &mean_t).unwrap());
+    assert!(self_kl.iter().all(|k| k.abs() < 1e-6));
+    let grads = new
+        .log_prob(&mean_t, &act)
+        .unwrap()
+        .sum_all()
+        .unwrap()
+        .backward()
+        .unwrap();
+    assert!(grads.get(new.log_std().as_tensor()).is_some());
+    assert_eq!(new.params().names().last(), Some(&"log_std"));
+}

@@ -203,3 +203,56 @@ fn polyak_averages_targets_on_both_paths() {
         loop_nn::force_generic(prev);
     }
 }
+
+#[test]
+fn clip_grad_norm_scales_to_the_joint_norm_like_pytorch() {
+    let dev = Device::Cpu;
+    let a = Var::from_tensor(&Tensor::new(&[1.0f32, -2.0, 3.0], &dev).unwrap()).unwrap();
+    let b = Var::from_tensor(&Tensor::new(&[[0.5f32, 4.0]], &dev).unwrap()).unwrap();
+    let untouched = Var::from_tensor(&Tensor::new(&[7.0f32], &dev).unwrap()).unwrap();
+    // loss = Σ a² + Σ 3 b + 2 u: gradients 2a, 3, 2.
+    let loss = |clip: f64| {
+        let l = ((a.as_tensor().sqr().unwrap().sum_all().unwrap()
+            + (b.as_tensor() * 3.0).unwrap().sum_all().unwrap())
+        .unwrap()
+            + (untouched.as_tensor() * 2.0).unwrap().sum_all().unwrap())
+        .unwrap();
+        let mut grads = l.backward().unwrap();
+        let vars = [a.clone(), b.clone()];
+        let norm = loop_nn::clip_grad_norm(&mut grads, &vars, clip).unwrap();
+        let ga = flat(grads.get(a.as_tensor()).unwrap());
+        let gb = flat(grads.get(b.as_tensor()).unwrap());
+        let gu = flat(grads.get(untouched.as_tensor()).unwrap());
+        (norm, ga, gb, gu)
+    };
+    // Joint norm over a and b only: sqrt(4 + 16 + 36 + 9 + 9) = sqrt(74).
+    let expected = 74f64.sqrt();
+    let (norm, ga, gb, gu) = loss(100.0);
+    assert!((norm - expected).abs() < 1e-5, "{norm}");
+    assert_eq!(
+        ga,
+        vec![2.0, -4.0, 6.0],
+        "a norm below the limit leaves gradients alone"
+    );
+    assert_eq!(gb, vec![3.0, 3.0]);
+    let (norm, ga, gb, gu2) = loss(2.0);
+    assert!((norm - expected).abs() < 1e-5);
+    let f = 2.0 / (expected + 1e-6);
+    for (g, raw) in ga.iter().zip([2.0, -4.0, 6.0]) {
+        assert!((*g as f64 - raw * f).abs() < 1e-6, "{g} vs {}", raw * f);
+    }
+    for g in &gb {
+        assert!((*g as f64 - 3.0 * f).abs() < 1e-6);
+    }
+    let clipped: f64 = ga.iter().chain(&gb).map(|g| (*g as f64).powi(2)).sum();
+    assert!(
+        (clipped.sqrt() - 2.0).abs() < 1e-5,
+        "clipped norm {}",
+        clipped.sqrt()
+    );
+    // A variable outside the list keeps its gradient.
+    assert_eq!(gu, vec![2.0]);
+    assert_eq!(gu2, vec![2.0]);
+    let mut grads = a.as_tensor().sum_all().unwrap().backward().unwrap();
+    assert!(loop_nn::clip_grad_norm(&mut grads, std::slice::from_ref(&a), 0.0).is_err());
+}

@@ -43,6 +43,7 @@ pub struct Config {
     pub offline: OfflineConfig,
     pub crr: CrrConfig,
     pub plas: PlasConfig,
+    pub ppo_lag: PpoLagConfig,
 }
 
 /// The run's schedule.
@@ -51,7 +52,8 @@ pub struct Config {
 pub struct RunConfig {
     /// Algorithm: `loop-sac` (Algorithm 1: ARC acts, SAC learns the value), `sac`, `sac-evalloop`
     /// (SAC trains alone, ARC only evaluates), `pets` (CEM over H model rewards, no value),
-    /// `random` (a uniform-random policy through the same loop and evaluation); offline, from
+    /// `safeloop` (LOOP-SAC with safeARC), `ppo-lag` (PPO-Lagrangian, on-policy), `random` (a
+    /// uniform-random policy through the same loop and evaluation); offline, from
     /// `offline.dataset`: `crr`, `plas`, `loop-crr`, `loop-plas`.
     pub algo: String,
     /// Name of this variant in `loop-rl report` (empty: the algorithm's name), e.g. `loop-cem`
@@ -520,6 +522,86 @@ impl Default for SafeConfig {
     }
 }
 
+/// PPO-Lagrangian, the on-policy constrained baseline (`--algo ppo-lag`). Defaults are
+/// OmniSafe's `PPOLag` (configs/on-policy/PPOLag.yaml): actor and critics [64, 64] tanh,
+/// 2048 steps per epoch, 40 passes of minibatch 64 with a KL early stop at 0.02, cost limit 25
+/// per episode.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PpoLagConfig {
+    /// Hidden widths of the actor mean and of both critics (tanh).
+    pub hidden: Vec<usize>,
+    /// Adam learning rate of the actor (mean and log-std).
+    pub actor_lr: f64,
+    /// Adam learning rate of the reward and cost critics.
+    pub critic_lr: f64,
+    /// The actor's learning rate falls linearly to 0 over the run's epochs.
+    pub lr_decay: bool,
+    /// Environment steps collected per update.
+    pub steps_per_epoch: usize,
+    /// Passes over the epoch's data per update (fewer when the KL stop fires).
+    pub update_iters: usize,
+    /// Minibatch size of the passes.
+    pub batch_size: usize,
+    /// ε of the clipped surrogate.
+    pub clip: f64,
+    /// Stop an update's passes once the mean KL(old ‖ new) exceeds this (0: never).
+    pub target_kl: f64,
+    /// Gradient-norm clip of each network's step.
+    pub max_grad_norm: f64,
+    /// Coefficient of the critics' summed squared parameters in their loss.
+    pub critic_l2: f64,
+    /// γ and GAE λ of the reward.
+    pub gamma: f64,
+    pub gae_lambda: f64,
+    /// γ and GAE λ of the cost.
+    pub cost_gamma: f64,
+    pub cost_gae_lambda: f64,
+    /// Standardise reward advantages and centre cost advantages per epoch.
+    pub standardize_advantages: bool,
+    /// Initial log-std of the Gaussian policy.
+    pub init_log_std: f64,
+    /// Entropy bonus of the actor loss.
+    pub entropy_coef: f64,
+    /// Normalise observations by their running mean and std.
+    pub obs_normalize: bool,
+    /// d: the episode cost the Lagrange multiplier enforces.
+    pub cost_limit: f64,
+    /// Initial Lagrange multiplier λ.
+    pub lambda_init: f64,
+    /// Adam learning rate of λ.
+    pub lambda_lr: f64,
+}
+
+impl Default for PpoLagConfig {
+    fn default() -> Self {
+        Self {
+            hidden: vec![64, 64],
+            actor_lr: 3e-4,
+            critic_lr: 3e-4,
+            lr_decay: true,
+            steps_per_epoch: 2048,
+            update_iters: 40,
+            batch_size: 64,
+            clip: 0.2,
+            target_kl: 0.02,
+            max_grad_norm: 40.0,
+            critic_l2: 0.001,
+            gamma: 0.99,
+            gae_lambda: 0.95,
+            cost_gamma: 0.99,
+            cost_gae_lambda: 0.95,
+            standardize_advantages: true,
+            init_log_std: 0.0,
+            entropy_coef: 0.0,
+            obs_normalize: true,
+            cost_limit: 25.0,
+            lambda_init: 0.001,
+            lambda_lr: 0.035,
+        }
+    }
+}
+
 /// The algorithms `run.algo` accepts.
 pub const ALGOS: &[&str] = &[
     "random",
@@ -528,6 +610,7 @@ pub const ALGOS: &[&str] = &[
     "sac-evalloop",
     "pets",
     "safeloop",
+    "ppo-lag",
     "crr",
     "plas",
     "loop-crr",
@@ -671,6 +754,11 @@ pub const PRESETS: &[(&str, &str, &str)] = &[
         "safety-pointgoal1",
         "SafetyPointGoal1-v0-loop (ego obs, action repeat 5), 50k steps, safeARC H 8, 8 iterations",
         include_str!("../presets/safety-pointgoal1.toml"),
+    ),
+    (
+        "safety-pointgoal1-ppo-lag",
+        "PPO-Lagrangian (OmniSafe defaults) on SafetyPointGoal1-v0-loop, 200k steps (1M env steps)",
+        include_str!("../presets/safety-pointgoal1-ppo-lag.toml"),
     ),
     (
         "safety-cargoal1",
@@ -949,6 +1037,9 @@ impl Config {
             ("planner.particles", self.planner.particles),
             ("planner.iterations", self.planner.iterations),
             ("planner.cem_elites", self.planner.cem_elites),
+            ("ppo_lag.steps_per_epoch", self.ppo_lag.steps_per_epoch),
+            ("ppo_lag.update_iters", self.ppo_lag.update_iters),
+            ("ppo_lag.batch_size", self.ppo_lag.batch_size),
         ] {
             if v == 0 {
                 return bad(format!("{key} must be at least 1"));
@@ -1091,6 +1182,45 @@ impl Config {
             if !(v.is_finite() && v >= 0.0) {
                 return bad(format!("{key} = {v} must be a non-negative number"));
             }
+        }
+        let ppo = &self.ppo_lag;
+        for (key, v) in [
+            ("ppo_lag.actor_lr", ppo.actor_lr),
+            ("ppo_lag.critic_lr", ppo.critic_lr),
+            ("ppo_lag.clip", ppo.clip),
+            ("ppo_lag.max_grad_norm", ppo.max_grad_norm),
+            ("ppo_lag.lambda_lr", ppo.lambda_lr),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return bad(format!("{key} = {v} must be a positive number"));
+            }
+        }
+        for (key, v) in [
+            ("ppo_lag.target_kl", ppo.target_kl),
+            ("ppo_lag.critic_l2", ppo.critic_l2),
+            ("ppo_lag.entropy_coef", ppo.entropy_coef),
+            ("ppo_lag.cost_limit", ppo.cost_limit),
+            ("ppo_lag.lambda_init", ppo.lambda_init),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return bad(format!("{key} = {v} must be a non-negative number"));
+            }
+        }
+        for (key, v) in [
+            ("ppo_lag.gamma", ppo.gamma),
+            ("ppo_lag.gae_lambda", ppo.gae_lambda),
+            ("ppo_lag.cost_gamma", ppo.cost_gamma),
+            ("ppo_lag.cost_gae_lambda", ppo.cost_gae_lambda),
+        ] {
+            if !(0.0..=1.0).contains(&v) {
+                return bad(format!("{key} = {v} must lie in [0, 1]"));
+            }
+        }
+        if !ppo.init_log_std.is_finite() {
+            return bad("ppo_lag.init_log_std must be a finite number".into());
+        }
+        if ppo.hidden.contains(&0) {
+            return bad("hidden layer widths must be at least 1".into());
         }
         if self.sac.actor_hidden.contains(&0)
             || self.sac.critic_hidden.contains(&0)

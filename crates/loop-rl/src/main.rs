@@ -535,8 +535,8 @@ struct ConfigArgs {
 
 #[derive(Args)]
 struct TrainArgs {
-    /// Algorithm (run.algo): `loop-sac`, `sac`, `sac-evalloop`, `pets`, `safeloop`, `random`;
-    /// offline (with --dataset): `crr`, `plas`, `loop-crr`, `loop-plas`.
+    /// Algorithm (run.algo): `loop-sac`, `sac`, `sac-evalloop`, `pets`, `safeloop`, `ppo-lag`,
+    /// `random`; offline (with --dataset): `crr`, `plas`, `loop-crr`, `loop-plas`.
     #[arg(long)]
     algo: Option<String>,
     /// Task id (env.id), e.g. Pendulum-v1 (`loop-rl env list`); offline, default: the dataset's.

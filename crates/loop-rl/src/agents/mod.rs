@@ -5,6 +5,7 @@ pub mod crr;
 pub mod loop_offline;
 pub mod loop_sac;
 pub mod plas;
+pub mod ppo_lag;
 pub mod random;
 pub mod sac;
 
@@ -12,6 +13,7 @@ pub use crr::CrrAgent;
 pub use loop_offline::LoopOfflineAgent;
 pub use loop_sac::{LoopMode, LoopSacAgent};
 pub use plas::PlasAgent;
+pub use ppo_lag::PpoLagAgent;
 pub use random::RandomAgent;
 pub use sac::SacAgent;
 
@@ -58,6 +60,13 @@ pub fn build(config: &Config, env: &dyn Env) -> Result<Box<dyn Agent>> {
         "sac-evalloop" => planning(LoopMode::SacEvalLoop),
         "pets" => planning(LoopMode::Pets),
         "safeloop" => planning(LoopMode::SafeLoop),
+        "ppo-lag" => Ok(Box::new(PpoLagAgent::new(
+            &config.ppo_lag,
+            config.run.steps,
+            spec.obs_dim(),
+            &spec.action_space,
+            &seeds,
+        )?)),
         other => Err(Error::Input(format!(
             "run.algo `{other}` is not implemented"
         ))),

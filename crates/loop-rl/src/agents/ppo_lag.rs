@@ -1,0 +1,794 @@
+//! PPO-Lagrangian: the on-policy constrained baseline of safeLOOP (Ray et al. 2019's PPO-L, with
+//! OmniSafe's `PPOLag` defaults; config section `ppo_lag`). PPO's clipped surrogate on the
+//! combined advantage (A_r − λ A_c) / (1 + λ), separate reward and cost critics fitted to their
+//! GAE returns, and a Lagrange multiplier λ ≥ 0 that rises while the epoch's mean episode cost
+//! exceeds `cost_limit` (Adam on −λ (J_c − limit), once per epoch before the policy update).
+//!
+//! The agent collects `steps_per_epoch` transitions with its Gaussian policy, then updates; the
+//! loop only hands it transitions. Observations are normalised by running statistics (OmniSafe's
+//! `Normalizer`: Welford mean and sample std, floored at 0.01), which the checkpoint keeps with
+//! the unfinished epoch, so a resumed run continues exactly.
+
+use std::path::Path;
+
+use loop_envs::BoxSpace;
+use loop_nn::{
+    Activation, Adam, AdamConfig, DType, Device, DiagGaussian, InferenceWorkspace, Mlp, Params,
+    Tensor, Var, clip_grad_norm,
+};
+use rand::seq::SliceRandom;
+use rand_distr::{Distribution, StandardNormal};
+use rand_pcg::Pcg64;
+use serde::{Deserialize, Serialize};
+
+use super::{Agent, Transition, nn};
+use crate::config::PpoLagConfig;
+use crate::error::{Error, Result};
+use crate::report::Row;
+use crate::seeding::Seeds;
+use crate::train::checkpoint::{read_json, write_json};
+
+/// Running observation statistics with OmniSafe's semantics: the first observation is passed
+/// through unchanged, later ones are `(x − mean) / max(std, 0.01)` with the sample std.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct ObsNormalizer {
+    count: u64,
+    mean: Vec<f64>,
+    sumsq: Vec<f64>,
+}
+
+impl ObsNormalizer {
+    pub fn new(dim: usize) -> Self {
+        Self {
+            count: 0,
+            mean: vec![0.0; dim],
+            sumsq: vec![0.0; dim],
+        }
+    }
+
+    /// Adds `x` to the statistics.
+    pub fn push(&mut self, x: &[f64]) {
+        self.count += 1;
+        if self.count == 1 {
+            self.mean.copy_from_slice(x);
+            return;
+        }
+        let n = self.count as f64;
+        for ((m, s), v) in self.mean.iter_mut().zip(&mut self.sumsq).zip(x) {
+            let old = *m;
+            *m += (v - old) / n;
+            *s += (v - old) * (v - *m);
+        }
+    }
+
+    /// `x` normalised with the statistics so far, into `out`.
+    pub fn normalize(&self, x: &[f64], out: &mut [f32]) {
+        if self.count <= 1 {
+            for (o, v) in out.iter_mut().zip(x) {
+                *o = *v as f32;
+            }
+            return;
+        }
+        let n1 = (self.count - 1) as f64;
+        for (((o, v), m), s) in out.iter_mut().zip(x).zip(&self.mean).zip(&self.sumsq) {
+            let std = (s / n1).sqrt().max(1e-2);
+            *o = ((v - m) / std) as f32;
+        }
+    }
+}
+
+/// Generalised advantage estimates and value targets (advantage + value) of one epoch. Step `t`
+/// has reward `rewards[t]` and value `values[t]`; `ends` lists the steps after which a segment
+/// stops (episode end or epoch cut) with the value to bootstrap from there (0 when terminated).
+/// Every step belongs to the segment of the first end at or after it.
+pub fn gae(
+    rewards: &[f64],
+    values: &[f32],
+    ends: &[SegmentEnd],
+    gamma: f64,
+    lambda: f64,
+) -> (Vec<f64>, Vec<f64>) {
+    let n = rewards.len();
+    let mut adv = vec![0.0; n];
+    let mut start = 0;
+    for end in ends {
+        let mut next_value = end.value as f64;
+        let mut running = 0.0;
+        for t in (start..=end.step).rev() {
+            let v = values[t] as f64;
+            let delta = rewards[t] + gamma * next_value - v;
+            running = delta + gamma * lambda * running;
+            adv[t] = running;
+            next_value = v;
+        }
+        start = end.step + 1;
+    }
+    let targets = adv.iter().zip(values).map(|(a, v)| a + *v as f64).collect();
+    (adv, targets)
+}
+
+/// Where a segment of the epoch stops, and the reward and cost values to bootstrap from.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
+pub struct SegmentEnd {
+    pub step: usize,
+    pub value: f32,
+    pub cost_value: f32,
+}
+
+/// The unfinished epoch. `act` appends a row of observation, action, log-density and values;
+/// the `observe` that follows completes it with the reward and cost.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+struct Rollout {
+    /// Normalised observations `[n, obs_dim]`, as the policy saw them.
+    obs: Vec<f32>,
+    /// The unclipped Gaussian samples `[n, act_dim]` (the environment got them clipped).
+    actions: Vec<f32>,
+    log_probs: Vec<f32>,
+    values: Vec<f32>,
+    cost_values: Vec<f32>,
+    rewards: Vec<f64>,
+    costs: Vec<f64>,
+    ends: Vec<SegmentEnd>,
+}
+
+impl Rollout {
+    /// Completed steps.
+    fn len(&self) -> usize {
+        self.rewards.len()
+    }
+
+    /// Whether `act` has started a step that `observe` has not completed.
+    fn pending(&self) -> bool {
+        self.log_probs.len() > self.rewards.len()
+    }
+
+    /// Empties the rollout, keeping its capacity.
+    fn clear(&mut self) {
+        self.obs.clear();
+        self.actions.clear();
+        self.log_probs.clear();
+        self.values.clear();
+        self.cost_values.clear();
+        self.rewards.clear();
+        self.costs.clear();
+        self.ends.clear();
+    }
+}
+
+/// Running sums of the update statistics since the last evaluation.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+struct Stats {
+    epochs: usize,
+    pi_loss: f64,
+    value_loss: f64,
+    cost_value_loss: f64,
+    kl: f64,
+    iterations: f64,
+    epoch_cost: f64,
+    epoch_cost_n: usize,
+}
+
+/// The random streams, counters and buffers a checkpoint must restore.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct PpoState {
+    act_rng: Pcg64,
+    shuffle_rng: Pcg64,
+    normalizer: ObsNormalizer,
+    rollout: Rollout,
+    /// Summed cost of the unfinished training episode, and the costs of the episodes finished
+    /// in this epoch (J_c is their mean).
+    episode_cost: f64,
+    epoch_episode_costs: Vec<f64>,
+    epochs: u64,
+    stats: Stats,
+}
+
+pub struct PpoLagAgent {
+    cfg: PpoLagConfig,
+    /// Epochs in the whole run (`run.steps / steps_per_epoch`): the actor's learning rate falls
+    /// linearly to 0 over them.
+    total_epochs: usize,
+    obs_dim: usize,
+    act_dim: usize,
+    low: Vec<f32>,
+    high: Vec<f32>,
+    device: Device,
+    actor: DiagGaussian,
+    value: Mlp,
+    cost_value: Mlp,
+    lagrange: Var,
+    actor_opt: Adam,
+    value_opt: Adam,
+    cost_value_opt: Adam,
+    lagrange_opt: Adam,
+    state: PpoState,
+    // Scratch for acting on one observation without allocating.
+    obs32: Vec<f32>,
+    out: Vec<f32>,
+    log_std: Vec<f32>,
+    ws: InferenceWorkspace,
+}
+
+impl PpoLagAgent {
+    pub fn new(
+        cfg: &PpoLagConfig,
+        run_steps: usize,
+        obs_dim: usize,
+        action_space: &BoxSpace,
+        seeds: &Seeds,
+    ) -> Result<Self> {
+        let device = Device::Cpu;
+        let low: Vec<f32> = action_space.low.iter().map(|v| *v as f32).collect();
+        let high: Vec<f32> = action_space.high.iter().map(|v| *v as f32).collect();
+        if low.iter().chain(&high).any(|v| !v.is_finite()) {
+            return Err(Error::Input(
+                "ppo-lag clips its Gaussian actions to the action bounds, which must be finite"
+                    .into(),
+            ));
+        }
+        let act_dim = low.len();
+        let mut init = seeds.rng("init");
+        let actor = DiagGaussian::new(
+            obs_dim,
+            &cfg.hidden,
+            act_dim,
+            Activation::Tanh,
+            cfg.init_log_std as f32,
+            &device,
+            &mut init,
+        )
+        .map_err(nn)?;
+        let critic = |rng: &mut Pcg64| {
+            let mut widths = vec![obs_dim];
+            widths.extend_from_slice(&cfg.hidden);
+            widths.push(1);
+            Mlp::new(
+                &widths,
+                Activation::Tanh,
+                Activation::Identity,
+                &device,
+                rng,
+            )
+            .map_err(nn)
+        };
+        let value = critic(&mut init)?;
+        let cost_value = critic(&mut init)?;
+        let lagrange = Var::new(cfg.lambda_init.max(0.0) as f32, &device).map_err(nn)?;
+        let plain = |vars, lr| Adam::plain(vars, AdamConfig::with_lr(lr)).map_err(nn);
+        Ok(Self {
+            total_epochs: (run_steps / cfg.steps_per_epoch).max(1),
+            actor_opt: plain(actor.params().vars(), cfg.actor_lr)?,
+            value_opt: plain(value.params().vars(), cfg.critic_lr)?,
+            cost_value_opt: plain(cost_value.params().vars(), cfg.critic_lr)?,
+            lagrange_opt: plain(vec![lagrange.clone()], cfg.lambda_lr)?,
+            log_std: vec![cfg.init_log_std as f32; act_dim],
+            state: PpoState {
+                act_rng: seeds.rng("explore"),
+                shuffle_rng: seeds.rng("ppo-minibatch"),
+                normalizer: ObsNormalizer::new(obs_dim),
+                rollout: Rollout::default(),
+                episode_cost: 0.0,
+                epoch_episode_costs: Vec::new(),
+                epochs: 0,
+                stats: Stats::default(),
+            },
+            cfg: cfg.clone(),
+            obs_dim,
+            act_dim,
+            low,
+            high,
+            device,
+            actor,
+            value,
+            cost_value,
+            lagrange,
+            obs32: vec![0.0; obs_dim],
+            out: vec![0.0; act_dim],
+            ws: InferenceWorkspace::new(),
+        })
+    }
+
+    /// The Lagrange multiplier λ.
+    pub fn lagrange_multiplier(&self) -> f64 {
+        self.lagrange
+            .as_tensor()
+            .to_scalar::<f32>()
+            .map(|v| v as f64)
+            .unwrap_or(f64::NAN)
+    }
+
+    /// `obs32` ← the normalised observation (without adding it to the statistics).
+    fn normalize_into_scratch(&mut self, obs: &[f64]) {
+        if self.cfg.obs_normalize {
+            self.state.normalizer.normalize(obs, &mut self.obs32);
+        } else {
+            for (d, s) in self.obs32.iter_mut().zip(obs) {
+                *d = *s as f32;
+            }
+        }
+    }
+
+    /// The policy mean at `obs32`, into `out`.
+    fn mean_at_scratch(&mut self) -> Result<()> {
+        self.actor
+            .net()
+            .infer(&self.obs32, 1, &mut self.out, &mut self.ws)
+            .map_err(nn)
+    }
+
+    /// (V_r, V_c) at `obs32`.
+    fn values_at_scratch(&mut self) -> Result<(f32, f32)> {
+        let mut v = [0f32];
+        self.value
+            .infer(&self.obs32, 1, &mut v, &mut self.ws)
+            .map_err(nn)?;
+        let mut c = [0f32];
+        self.cost_value
+            .infer(&self.obs32, 1, &mut c, &mut self.ws)
+            .map_err(nn)?;
+        Ok((v[0], c[0]))
+    }
+
+    /// The λ step, the PPO epochs over the rollout, and the learning-rate schedule.
+    fn update(&mut self) -> Result<()> {
+        let mut ro = std::mem::take(&mut self.state.rollout);
+        let result = self.update_on(&ro);
+        ro.clear();
+        self.state.rollout = ro;
+        result
+    }
+
+    fn update_on(&mut self, ro: &Rollout) -> Result<()> {
+        let n = ro.len();
+        let (o, a) = (self.obs_dim, self.act_dim);
+        let cfg = self.cfg.clone();
+        let (adv_r, target_r) = gae(&ro.rewards, &ro.values, &ro.ends, cfg.gamma, cfg.gae_lambda);
+        let cost_ends: Vec<SegmentEnd> = ro
+            .ends
+            .iter()
+            .map(|e| SegmentEnd {
+                value: e.cost_value,
+                ..*e
+            })
+            .collect();
+        let (adv_c, target_c) = gae(
+            &ro.costs,
+            &ro.cost_values,
+            &cost_ends,
+            cfg.cost_gamma,
+            cfg.cost_gae_lambda,
+        );
+        // Reward advantages standardised; cost advantages only centred (OmniSafe, and
+        // safety-starter-agents before it).
+        let mean_r = adv_r.iter().sum::<f64>() / n as f64;
+        let std_r = (adv_r.iter().map(|x| (x - mean_r).powi(2)).sum::<f64>() / n as f64).sqrt();
+        let mean_c = adv_c.iter().sum::<f64>() / n as f64;
+
+        // λ first, on this epoch's finished episodes (none finished: λ stays).
+        let costs = std::mem::take(&mut self.state.epoch_episode_costs);
+        if !costs.is_empty() {
+            let jc = costs.iter().sum::<f64>() / costs.len() as f64;
+            let loss = (self.lagrange.as_tensor() * -(jc - cfg.cost_limit)).map_err(nn)?;
+            self.lagrange_opt.backward_step(&loss).map_err(nn)?;
+            let clamped = self
+                .lagrange
+                .as_tensor()
+                .clamp(0f32, f32::MAX)
+                .map_err(nn)?;
+            self.lagrange.set(&clamped).map_err(nn)?;
+            self.state.stats.epoch_cost += jc;
+            self.state.stats.epoch_cost_n += 1;
+        }
+        let lambda = self.lagrange_multiplier();
+        let combined: Vec<f32> = (0..n)
+            .map(|t| {
+                let r = if cfg.standardize_advantages {
+                    (adv_r[t] - mean_r) / (std_r + 1e-8)
+                } else {
+                    adv_r[t]
+                };
+                let c = if cfg.standardize_advantages {
+                    adv_c[t] - mean_c
+                } else {
+                    adv_c[t]
+                };
+                ((r - lambda * c) / (1.0 + lambda)) as f32
+            })
+            .collect();
+        let target_r: Vec<f32> = target_r.iter().map(|v| *v as f32).collect();
+        let target_c: Vec<f32> = target_c.iter().map(|v| *v as f32).collect();
+
+        let dev = &self.device;
+        let all_obs = Tensor::from_slice(&ro.obs, (n, o), dev).map_err(nn)?;
+        let old_mean = self.actor.mean(&all_obs).map_err(nn)?.detach();
+        let old_log_std = self
+            .actor
+            .log_std()
+            .as_tensor()
+            .detach()
+            .copy()
+            .map_err(nn)?;
+        let mut order: Vec<usize> = (0..n).collect();
+        let b = cfg.batch_size.min(n);
+        let (mut pi_sum, mut v_sum, mut c_sum, mut batches) = (0.0, 0.0, 0.0, 0usize);
+        let mut iterations = 0;
+        let mut kl = 0.0;
+        let (mut ob, mut ab, mut lb, mut advb, mut trb, mut tcb) = (
+            Vec::with_capacity(b * o),
+            Vec::with_capacity(b * a),
+            Vec::with_capacity(b),
+            Vec::with_capacity(b),
+            Vec::with_capacity(b),
+            Vec::with_capacity(b),
+        );
+        for _ in 0..cfg.update_iters {
+            order.shuffle(&mut self.state.shuffle_rng);
+            for chunk in order.chunks(b) {
+                let m = chunk.len();
+                ob.clear();
+                ab.clear();
+                lb.clear();
+                advb.clear();
+                trb.clear();
+                tcb.clear();
+                for &i in chunk {
+                    ob.extend_from_slice(&ro.obs[i * o..(i + 1) * o]);
+                    ab.extend_from_slice(&ro.actions[i * a..(i + 1) * a]);
+                    lb.push(ro.log_probs[i]);
+                    advb.push(combined[i]);
+                    trb.push(target_r[i]);
+                    tcb.push(target_c[i]);
+                }
+                let obs = Tensor::from_slice(&ob, (m, o), dev).map_err(nn)?;
+                v_sum += fit_critic(
+                    &self.value,
+                    &mut self.value_opt,
+                    &obs,
+                    &trb,
+                    cfg.critic_l2,
+                    cfg.max_grad_norm,
+                )?;
+                c_sum += fit_critic(
+                    &self.cost_value,
+                    &mut self.cost_value_opt,
+                    &obs,
+                    &tcb,
+                    cfg.critic_l2,
+                    cfg.max_grad_norm,
+                )?;
+                // Clipped surrogate: −E[min(ρ A, clip(ρ, 1 ± ε) A)] − c_H · entropy.
+                let act = Tensor::from_slice(&ab, (m, a), dev).map_err(nn)?;
+                let old_lp = Tensor::from_slice(&lb, m, dev).map_err(nn)?;
+                let adv = Tensor::from_slice(&advb, m, dev).map_err(nn)?;
+                let mean = self.actor.mean(&obs).map_err(nn)?;
+                let lp = self.actor.log_prob(&mean, &act).map_err(nn)?;
+                let ratio = (lp - old_lp).map_err(nn)?.exp().map_err(nn)?;
+                let clipped = ratio
+                    .clamp((1.0 - cfg.clip) as f32, (1.0 + cfg.clip) as f32)
+                    .map_err(nn)?;
+                let surr = (&ratio * &adv)
+                    .map_err(nn)?
+                    .minimum(&(clipped * &adv).map_err(nn)?)
+                    .map_err(nn)?;
+                let mut loss = surr.mean_all().map_err(nn)?.neg().map_err(nn)?;
+                if cfg.entropy_coef > 0.0 {
+                    let h = (self.actor.entropy().map_err(nn)? * cfg.entropy_coef).map_err(nn)?;
+                    loss = (loss - h).map_err(nn)?;
+                }
+                let mut grads = loss.backward().map_err(nn)?;
+                let vars = self.actor.params().vars();
+                clip_grad_norm(&mut grads, &vars, cfg.max_grad_norm).map_err(nn)?;
+                self.actor_opt.step(&grads).map_err(nn)?;
+                pi_sum += scalar(&loss)?;
+                batches += 1;
+            }
+            iterations += 1;
+            // Early stop on the mean KL(old ‖ new) over the whole epoch.
+            let new_mean = self.actor.mean(&all_obs).map_err(nn)?.detach();
+            kl = scalar(
+                &self
+                    .actor
+                    .kl_from(&old_mean, &old_log_std, &new_mean)
+                    .map_err(nn)?
+                    .mean_all()
+                    .map_err(nn)?,
+            )?;
+            if cfg.target_kl > 0.0 && kl > cfg.target_kl {
+                break;
+            }
+        }
+        self.log_std = self
+            .actor
+            .log_std()
+            .as_tensor()
+            .to_vec1::<f32>()
+            .map_err(nn)?;
+        self.state.epochs += 1;
+        if cfg.lr_decay {
+            let left = 1.0 - self.state.epochs as f64 / self.total_epochs as f64;
+            self.actor_opt.set_lr(cfg.actor_lr * left.max(0.0));
+        }
+        let s = &mut self.state.stats;
+        let nb = batches.max(1) as f64;
+        s.epochs += 1;
+        s.pi_loss += pi_sum / nb;
+        s.value_loss += v_sum / nb;
+        s.cost_value_loss += c_sum / nb;
+        s.kl += kl;
+        s.iterations += iterations as f64;
+        Ok(())
+    }
+
+    fn params(&self) -> Params {
+        let mut p = self.actor.params().prefixed("actor");
+        p.extend_prefixed("value", &self.value.params());
+        p.extend_prefixed("cost_value", &self.cost_value.params());
+        p.push("lagrange", self.lagrange.clone());
+        p
+    }
+
+    fn optimisers(&self) -> [(&'static str, &Adam); 4] {
+        [
+            ("ppo_actor_adam", &self.actor_opt),
+            ("ppo_value_adam", &self.value_opt),
+            ("ppo_cost_value_adam", &self.cost_value_opt),
+            ("ppo_lagrange_adam", &self.lagrange_opt),
+        ]
+    }
+}
+
+fn scalar(t: &Tensor) -> Result<f64> {
+    t.to_dtype(DType::F64)
+        .map_err(nn)?
+        .to_scalar::<f64>()
+        .map_err(nn)
+}
+
+/// One gradient step of a critic on its targets: mean squared error plus `l2` times the sum of
+/// its squared parameters (OmniSafe's `critic_norm_coef`), gradient norm clipped. Returns the
+/// squared error.
+fn fit_critic(
+    critic: &Mlp,
+    opt: &mut Adam,
+    obs: &Tensor,
+    targets: &[f32],
+    l2: f64,
+    max_grad_norm: f64,
+) -> Result<f64> {
+    let m = targets.len();
+    let y = Tensor::from_slice(targets, m, obs.device()).map_err(nn)?;
+    let v = critic.forward(obs).map_err(nn)?.squeeze(1).map_err(nn)?;
+    let mse = (v - y)
+        .map_err(nn)?
+        .sqr()
+        .map_err(nn)?
+        .mean_all()
+        .map_err(nn)?;
+    let vars = critic.params().vars();
+    let mut loss = mse.clone();
+    if l2 > 0.0 {
+        for var in &vars {
+            let sq = var.as_tensor().sqr().map_err(nn)?.sum_all().map_err(nn)?;
+            loss = (loss + (sq * l2).map_err(nn)?).map_err(nn)?;
+        }
+    }
+    let mut grads = loss.backward().map_err(nn)?;
+    clip_grad_norm(&mut grads, &vars, max_grad_norm).map_err(nn)?;
+    opt.step(&grads).map_err(nn)?;
+    scalar(&mse)
+}
+
+impl Agent for PpoLagAgent {
+    fn metric_columns(&self) -> Vec<&'static str> {
+        vec![
+            "lagrange_multiplier",
+            "epoch_cost",
+            "pi_loss",
+            "value_loss",
+            "cost_value_loss",
+            "approx_kl",
+            "update_iterations",
+            "policy_std",
+            "epochs",
+        ]
+    }
+
+    fn act(&mut self, obs: &[f64], _step: usize, _new: bool, action: &mut [f32]) -> Result<()> {
+        if self.state.rollout.pending() {
+            return Err(Error::Input(
+                "ppo-lag: act was called twice without observe in between".into(),
+            ));
+        }
+        if self.cfg.obs_normalize {
+            self.state.normalizer.push(obs);
+        }
+        self.normalize_into_scratch(obs);
+        self.mean_at_scratch()?;
+        let (value, cost_value) = self.values_at_scratch()?;
+        let mut log_prob = -(self.act_dim as f64) * 0.5 * (2.0 * std::f64::consts::PI).ln();
+        let ro = &mut self.state.rollout;
+        ro.obs.extend_from_slice(&self.obs32);
+        for (j, a) in action.iter_mut().enumerate() {
+            let eps: f32 = StandardNormal.sample(&mut self.state.act_rng);
+            let ls = self.log_std[j];
+            let raw = self.out[j] + ls.exp() * eps;
+            log_prob += (-0.5 * eps * eps - ls) as f64;
+            ro.actions.push(raw);
+            *a = raw.clamp(self.low[j], self.high[j]);
+        }
+        ro.log_probs.push(log_prob as f32);
+        ro.values.push(value);
+        ro.cost_values.push(cost_value);
+        Ok(())
+    }
+
+    fn act_eval(&mut self, obs: &[f64], _new: bool, action: &mut [f32]) -> Result<()> {
+        self.normalize_into_scratch(obs);
+        self.mean_at_scratch()?;
+        for (j, a) in action.iter_mut().enumerate() {
+            *a = self.out[j].clamp(self.low[j], self.high[j]);
+        }
+        Ok(())
+    }
+
+    fn observe(&mut self, t: &Transition<'_>) -> Result<()> {
+        let ro = &mut self.state.rollout;
+        if !ro.pending() {
+            return Err(Error::Input(
+                "ppo-lag learns only from transitions of its own actions: observe follows act"
+                    .into(),
+            ));
+        }
+        ro.rewards.push(t.reward);
+        ro.costs.push(t.cost);
+        self.state.episode_cost += t.cost;
+        let step = self.state.rollout.len() - 1;
+        let episode_over = t.terminated || t.truncated;
+        let epoch_full = self.state.rollout.len() >= self.cfg.steps_per_epoch;
+        if episode_over || epoch_full {
+            // Bootstrap from the next state unless the episode terminated there.
+            let (value, cost_value) = if t.terminated {
+                (0.0, 0.0)
+            } else {
+                self.normalize_into_scratch(t.next_obs);
+                self.values_at_scratch()?
+            };
+            self.state.rollout.ends.push(SegmentEnd {
+                step,
+                value,
+                cost_value,
+            });
+        }
+        if episode_over {
+            let c = std::mem::take(&mut self.state.episode_cost);
+            self.state.epoch_episode_costs.push(c);
+        }
+        if epoch_full {
+            self.update()?;
+        }
+        Ok(())
+    }
+
+    fn take_metrics(&mut self) -> Row {
+        let s = std::mem::take(&mut self.state.stats);
+        let mut row = Row::new();
+        row.set("lagrange_multiplier", self.lagrange_multiplier())
+            .set("epochs", self.state.epochs as f64)
+            .set(
+                "policy_std",
+                self.log_std.iter().map(|l| (*l as f64).exp()).sum::<f64>() / self.act_dim as f64,
+            );
+        if s.epoch_cost_n > 0 {
+            row.set("epoch_cost", s.epoch_cost / s.epoch_cost_n as f64);
+        }
+        if s.epochs > 0 {
+            let n = s.epochs as f64;
+            row.set("pi_loss", s.pi_loss / n)
+                .set("value_loss", s.value_loss / n)
+                .set("cost_value_loss", s.cost_value_loss / n)
+                .set("approx_kl", s.kl / n)
+                .set("update_iterations", s.iterations / n);
+        }
+        row
+    }
+
+    /// The unfinished epoch is part of the agent's state, saved with or without a buffer.
+    fn save(&self, dir: &Path, _with_buffer: bool) -> Result<()> {
+        self.params()
+            .save(dir.join("ppo_lag.safetensors"))
+            .map_err(nn)?;
+        for (name, opt) in self.optimisers() {
+            opt.save(dir.join(format!("{name}.safetensors")))
+                .map_err(nn)?;
+        }
+        write_json(&dir.join("ppo_lag_state.json"), &self.state)
+    }
+
+    fn load(&mut self, dir: &Path, _with_buffer: bool) -> Result<()> {
+        self.params()
+            .load(dir.join("ppo_lag.safetensors"))
+            .map_err(nn)?;
+        for (name, opt) in [
+            ("ppo_actor_adam", &mut self.actor_opt),
+            ("ppo_value_adam", &mut self.value_opt),
+            ("ppo_cost_value_adam", &mut self.cost_value_opt),
+            ("ppo_lagrange_adam", &mut self.lagrange_opt),
+        ] {
+            opt.load(dir.join(format!("{name}.safetensors")))
+                .map_err(nn)?;
+        }
+        self.state = read_json(&dir.join("ppo_lag_state.json"))?;
+        self.log_std = self
+            .actor
+            .log_std()
+            .as_tensor()
+            .to_vec1::<f32>()
+            .map_err(nn)?;
+        if self.cfg.lr_decay {
+            let left = 1.0 - self.state.epochs as f64 / self.total_epochs as f64;
+            self.actor_opt.set_lr(self.cfg.actor_lr * left.max(0.0));
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn gae_reduces_to_td_error_and_discounted_return() {
+        let rewards = [1.0, 0.5, -1.0, 2.0, 0.0];
+        let values = [0.3f32, -0.2, 0.7, 0.1, 0.4];
+        // Segment 0..=2 terminated (bootstrap 0), segment 3..=4 cut with bootstrap 1.5.
+        let ends = [
+            SegmentEnd {
+                step: 2,
+                value: 0.0,
+                cost_value: 0.0,
+            },
+            SegmentEnd {
+                step: 4,
+                value: 1.5,
+                cost_value: 0.0,
+            },
+        ];
+        let g = 0.9;
+        let next = [
+            values[1] as f64,
+            values[2] as f64,
+            0.0,
+            values[4] as f64,
+            1.5,
+        ];
+        let (td, _) = gae(&rewards, &values, &ends, g, 0.0);
+        for t in 0..5 {
+            let delta = rewards[t] + g * next[t] - values[t] as f64;
+            assert!((td[t] - delta).abs() < 1e-12, "λ = 0 at {t}");
+        }
+        // λ = 1: the target is the discounted return to the segment's end plus its bootstrap.
+        let (_, mc) = gae(&rewards, &values, &ends, g, 1.0);
+        let ret0 = 1.0 + g * 0.5 - g * g;
+        let ret3 = 2.0 + g * 0.0 + g * g * 1.5;
+        assert!((mc[0] - ret0).abs() < 1e-6 && (mc[3] - ret3).abs() < 1e-6);
+        assert!((mc[4] - g * 1.5).abs() < 1e-6);
+    }
+
+    #[test]
+    fn normalizer_matches_sample_statistics_with_a_floor() {
+        let mut n = ObsNormalizer::new(2);
+        let mut out = [0f32; 2];
+        n.push(&[3.0, 1.0]);
+        n.normalize(&[3.0, 1.0], &mut out);
+        assert_eq!(out, [3.0, 1.0], "one sample: passed through");
+        for x in [[1.0, 1.0], [5.0, 1.0], [7.0, 1.0]] {
+            n.push(&x);
+        }
+        n.normalize(&[4.0, 2.0], &mut out);
+        // Column 0: mean 4, sample std sqrt(20/3); column 1: constant, std floored at 0.01.
+        assert!(out[0].abs() < 1e-6);
+        assert!((out[1] - 100.0).abs() < 1e-3, "{}", out[1]);
+        n.normalize(&[4.0 + (20.0f64 / 3.0).sqrt(), 1.0], &mut out);
+        assert!((out[0] - 1.0).abs() < 1e-5 && out[1].abs() < 1e-6);
+    }
+}
