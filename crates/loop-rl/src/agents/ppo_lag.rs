@@ -183,6 +183,14 @@ struct PpoState {
     stats: Stats,
 }
 
+/// The checkpoint files of the actor's, both critics' and λ's Adam states, in that order.
+const OPTIMISER_FILES: [&str; 4] = [
+    "ppo_actor_adam.safetensors",
+    "ppo_value_adam.safetensors",
+    "ppo_cost_value_adam.safetensors",
+    "ppo_lagrange_adam.safetensors",
+];
+
 pub struct PpoLagAgent {
     cfg: PpoLagConfig,
     /// Epochs in the whole run (`run.steps / steps_per_epoch`): the actor's learning rate falls
@@ -497,17 +505,8 @@ impl PpoLagAgent {
                 break;
             }
         }
-        self.log_std = self
-            .actor
-            .log_std()
-            .as_tensor()
-            .to_vec1::<f32>()
-            .map_err(nn)?;
         self.state.epochs += 1;
-        if cfg.lr_decay {
-            let left = 1.0 - self.state.epochs as f64 / self.total_epochs as f64;
-            self.actor_opt.set_lr(cfg.actor_lr * left.max(0.0));
-        }
+        self.sync_with_epoch()?;
         let s = &mut self.state.stats;
         let nb = batches.max(1) as f64;
         s.epochs += 1;
@@ -519,21 +518,28 @@ impl PpoLagAgent {
         Ok(())
     }
 
+    /// What follows from the networks and the epoch count: the cached log-std that `act` samples
+    /// with, and the actor's learning rate on its linear schedule. After an update and a load.
+    fn sync_with_epoch(&mut self) -> Result<()> {
+        self.log_std = self
+            .actor
+            .log_std()
+            .as_tensor()
+            .to_vec1::<f32>()
+            .map_err(nn)?;
+        if self.cfg.lr_decay {
+            let left = 1.0 - self.state.epochs as f64 / self.total_epochs as f64;
+            self.actor_opt.set_lr(self.cfg.actor_lr * left.max(0.0));
+        }
+        Ok(())
+    }
+
     fn params(&self) -> Params {
         let mut p = self.actor.params().prefixed("actor");
         p.extend_prefixed("value", &self.value.params());
         p.extend_prefixed("cost_value", &self.cost_value.params());
         p.push("lagrange", self.lagrange.clone());
         p
-    }
-
-    fn optimisers(&self) -> [(&'static str, &Adam); 4] {
-        [
-            ("ppo_actor_adam", &self.actor_opt),
-            ("ppo_value_adam", &self.value_opt),
-            ("ppo_cost_value_adam", &self.cost_value_opt),
-            ("ppo_lagrange_adam", &self.lagrange_opt),
-        ]
     }
 }
 
@@ -697,9 +703,14 @@ impl Agent for PpoLagAgent {
         self.params()
             .save(dir.join("ppo_lag.safetensors"))
             .map_err(nn)?;
-        for (name, opt) in self.optimisers() {
-            opt.save(dir.join(format!("{name}.safetensors")))
-                .map_err(nn)?;
+        let opts = [
+            &self.actor_opt,
+            &self.value_opt,
+            &self.cost_value_opt,
+            &self.lagrange_opt,
+        ];
+        for (name, opt) in OPTIMISER_FILES.iter().zip(opts) {
+            opt.save(dir.join(name)).map_err(nn)?;
         }
         write_json(&dir.join("ppo_lag_state.json"), &self.state)
     }
@@ -708,27 +719,17 @@ impl Agent for PpoLagAgent {
         self.params()
             .load(dir.join("ppo_lag.safetensors"))
             .map_err(nn)?;
-        for (name, opt) in [
-            ("ppo_actor_adam", &mut self.actor_opt),
-            ("ppo_value_adam", &mut self.value_opt),
-            ("ppo_cost_value_adam", &mut self.cost_value_opt),
-            ("ppo_lagrange_adam", &mut self.lagrange_opt),
-        ] {
-            opt.load(dir.join(format!("{name}.safetensors")))
-                .map_err(nn)?;
+        let opts = [
+            &mut self.actor_opt,
+            &mut self.value_opt,
+            &mut self.cost_value_opt,
+            &mut self.lagrange_opt,
+        ];
+        for (name, opt) in OPTIMISER_FILES.iter().zip(opts) {
+            opt.load(dir.join(name)).map_err(nn)?;
         }
         self.state = read_json(&dir.join("ppo_lag_state.json"))?;
-        self.log_std = self
-            .actor
-            .log_std()
-            .as_tensor()
-            .to_vec1::<f32>()
-            .map_err(nn)?;
-        if self.cfg.lr_decay {
-            let left = 1.0 - self.state.epochs as f64 / self.total_epochs as f64;
-            self.actor_opt.set_lr(self.cfg.actor_lr * left.max(0.0));
-        }
-        Ok(())
+        self.sync_with_epoch()
     }
 }
 
