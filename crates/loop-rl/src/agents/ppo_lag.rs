@@ -776,6 +776,52 @@ mod tests {
     }
 
     #[test]
+    fn log_density_stored_at_act_matches_the_actor_head() {
+        // `act` computes log π(a|s) by hand per step; the update's ratio divides by it, so it
+        // must equal DiagGaussian::log_prob of the same (normalised) observation and raw action.
+        let cfg = PpoLagConfig {
+            hidden: vec![8],
+            init_log_std: -0.4,
+            ..PpoLagConfig::default()
+        };
+        let space = BoxSpace::new(vec![-0.5, -1.0], vec![0.5, 1.0]);
+        let mut agent = PpoLagAgent::new(&cfg, 10_000, 3, &space, &Seeds::new(9)).unwrap();
+        let mut action = [0f32; 2];
+        for k in 0..6 {
+            let obs = [0.3 * k as f64, -1.0, 2.0 - k as f64];
+            agent.act(&obs, k, k == 0, &mut action).unwrap();
+            assert!(
+                action[0].abs() <= 0.5 && action[1].abs() <= 1.0,
+                "clipped to the bounds"
+            );
+            let t = Transition {
+                obs: &obs,
+                action: &action,
+                reward: 0.0,
+                cost: 0.0,
+                next_obs: &obs,
+                terminated: false,
+                truncated: false,
+            };
+            agent.observe(&t).unwrap();
+        }
+        let ro = &agent.state.rollout;
+        let dev = Device::Cpu;
+        let obs = Tensor::from_slice(&ro.obs, (6, 3), &dev).unwrap();
+        let act = Tensor::from_slice(&ro.actions, (6, 2), &dev).unwrap();
+        let mean = agent.actor.mean(&obs).unwrap();
+        let lp: Vec<f32> = agent
+            .actor
+            .log_prob(&mean, &act)
+            .unwrap()
+            .to_vec1()
+            .unwrap();
+        for (a, b) in lp.iter().zip(&ro.log_probs) {
+            assert!((a - b).abs() < 1e-4, "{a} vs {b}");
+        }
+    }
+
+    #[test]
     fn normalizer_matches_sample_statistics_with_a_floor() {
         let mut n = ObsNormalizer::new(2);
         let mut out = [0f32; 2];
