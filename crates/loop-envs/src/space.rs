@@ -40,6 +40,12 @@ impl BoxSpace {
                 .all(|(v, (lo, hi))| *v >= *lo && *v <= *hi)
     }
 
+    /// The bounds as `(low, high)` in f32, the precision the networks and planners work in.
+    pub fn bounds_f32(&self) -> (Vec<f32>, Vec<f32>) {
+        let to_f32 = |v: &[f64]| v.iter().map(|x| *x as f32).collect();
+        (to_f32(&self.low), to_f32(&self.high))
+    }
+
     /// Clips `x` into the box in place.
     pub fn clip(&self, x: &mut [f32]) {
         for (v, (lo, hi)) in x.iter_mut().zip(self.low.iter().zip(&self.high)) {

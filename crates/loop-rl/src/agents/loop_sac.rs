@@ -143,8 +143,7 @@ impl LoopSacAgent {
             }
             pcfg.actor_fraction = 0.0;
         }
-        let low: Vec<f32> = action_space.low.iter().map(|v| *v as f32).collect();
-        let high: Vec<f32> = action_space.high.iter().map(|v| *v as f32).collect();
+        let (low, high) = action_space.bounds_f32();
         let mut planner = Planner::new(&pcfg, config.sac.gamma, obs_dim, &low, &high)?;
         let mut eval_planner = Planner::new(&pcfg, config.sac.gamma, obs_dim, &low, &high)?;
         let members = if pcfg.elites_only {

@@ -113,8 +113,7 @@ pub fn build_loop_offline(config: &Config, env: &dyn Env) -> Result<LoopOfflineA
         config.crr.gamma
     };
     let spec = env.spec();
-    let low: Vec<f32> = spec.action_space.low.iter().map(|v| *v as f32).collect();
-    let high: Vec<f32> = spec.action_space.high.iter().map(|v| *v as f32).collect();
+    let (low, high) = spec.action_space.bounds_f32();
     LoopOfflineAgent::new(
         config,
         base,

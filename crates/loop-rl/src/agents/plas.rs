@@ -106,8 +106,7 @@ impl PlasAgent {
         seeds: &Seeds,
     ) -> Result<Self> {
         let device = Device::Cpu;
-        let low: Vec<f32> = action_space.low.iter().map(|v| *v as f32).collect();
-        let high: Vec<f32> = action_space.high.iter().map(|v| *v as f32).collect();
+        let (low, high) = action_space.bounds_f32();
         let a = low.len();
         let latent = cfg.latent_factor * a;
         let mut init = seeds.rng("init");

@@ -226,8 +226,7 @@ impl PpoLagAgent {
         seeds: &Seeds,
     ) -> Result<Self> {
         let device = Device::Cpu;
-        let low: Vec<f32> = action_space.low.iter().map(|v| *v as f32).collect();
-        let high: Vec<f32> = action_space.high.iter().map(|v| *v as f32).collect();
+        let (low, high) = action_space.bounds_f32();
         if low.iter().chain(&high).any(|v| !v.is_finite()) {
             return Err(Error::Input(
                 "ppo-lag clips its Gaussian actions to the action bounds, which must be finite"

@@ -21,11 +21,8 @@ pub struct RandomAgent {
 impl RandomAgent {
     /// Samples uniformly in `action_space`, which must be bounded.
     pub fn new(action_space: &BoxSpace, rng: Pcg64) -> Self {
-        Self {
-            low: action_space.low.iter().map(|v| *v as f32).collect(),
-            high: action_space.high.iter().map(|v| *v as f32).collect(),
-            rng,
-        }
+        let (low, high) = action_space.bounds_f32();
+        Self { low, high, rng }
     }
 
     fn sample(&mut self, action: &mut [f32]) {

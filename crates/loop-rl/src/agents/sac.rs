@@ -80,8 +80,7 @@ impl SacAgent {
         seeds: &Seeds,
     ) -> Result<Self> {
         let device = Device::Cpu;
-        let low: Vec<f32> = action_space.low.iter().map(|v| *v as f32).collect();
-        let high: Vec<f32> = action_space.high.iter().map(|v| *v as f32).collect();
+        let (low, high) = action_space.bounds_f32();
         let act_dim = low.len();
         let mut init = seeds.rng("init");
         let actor = TanhGaussian::new(obs_dim, &cfg.actor_hidden, &low, &high, &device, &mut init)

@@ -224,7 +224,7 @@ pub fn make(
 
     let random_ref = {
         let mut rng = seeds.rng("dataset-random-reference");
-        let (low, high) = bounds(env.as_ref());
+        let (low, high) = env.spec().action_space.bounds_f32();
         evaluate(
             env.as_mut(),
             spec.reference_episodes,
@@ -397,14 +397,6 @@ pub fn make(
     Ok(made)
 }
 
-fn bounds(env: &dyn Env) -> (Vec<f32>, Vec<f32>) {
-    let space = &env.spec().action_space;
-    (
-        space.low.iter().map(|&v| v as f32).collect(),
-        space.high.iter().map(|&v| v as f32).collect(),
-    )
-}
-
 /// Whether `run` holds a finished SAC run of `steps` steps.
 fn source_finished(run: &Path, steps: usize) -> Result<bool> {
     if !run.join("checkpoints").join(checkpoint::LATEST).exists() {
@@ -454,7 +446,7 @@ fn rollouts(
     mut policy: Option<&mut SacAgent>,
 ) -> Result<Dataset> {
     let od = env.spec().obs_dim();
-    let (low, high) = bounds(env);
+    let (low, high) = env.spec().action_space.bounds_f32();
     let ad = low.len();
     let mut rng = Seeds::new(seed).rng("actions");
     let mut data = Dataset {
