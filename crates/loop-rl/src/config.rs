@@ -510,6 +510,9 @@ pub struct SafeConfig {
     pub min_safe: usize,
     /// Scale of the hazard penetration-depth cost on predicted observations.
     pub cost_scale: f64,
+    /// Discount the H-step cost by γ^{t−1} as Algorithm 4 (appendix B.3) writes it; false sums
+    /// it plainly, as the authors' code does.
+    pub discount_cost: bool,
 }
 
 impl Default for SafeConfig {
@@ -518,6 +521,7 @@ impl Default for SafeConfig {
             cost_threshold: 0.2,
             min_safe: 10,
             cost_scale: 10.0,
+            discount_cost: true,
         }
     }
 }

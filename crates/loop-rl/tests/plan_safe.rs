@@ -64,7 +64,7 @@ fn score_two(scorer: &mut Scorer, cand: &[f32]) {
 fn scorer_sums_the_discounted_scaled_cost_of_the_predicted_states() {
     // H = 3 with a terminal value: the states s1, s2 are predicted and cost.
     let mut scorer = Scorer::new(1, 1, 3, 2);
-    scorer.set_cost(Some(2.0));
+    scorer.set_cost(Some(2.0), true);
     let cand = [0.1f32, 0.2, 0.3, -0.5, 0.0, 0.0];
     score_two(&mut scorer, &cand);
     let worst = scorer.worst_cost();
@@ -72,6 +72,14 @@ fn scorer_sums_the_discounted_scaled_cost_of_the_predicted_states() {
     // 2·(0.6 + 0.9·0.8) and 2·(0.0 + 0.9·0.0).
     assert!((worst[0] - 2.64).abs() < 1e-5, "{}", worst[0]);
     assert!(worst[1].abs() < 1e-6, "{}", worst[1]);
+    // Undiscounted (the authors' code): 2·(0.6 + 0.8).
+    scorer.set_cost(Some(2.0), false);
+    score_two(&mut scorer, &cand);
+    assert!(
+        (scorer.worst_cost()[0] - 2.8).abs() < 1e-5,
+        "{}",
+        scorer.worst_cost()[0]
+    );
     // Without a cost the scorer keeps no costs.
     let mut plain = Scorer::new(1, 1, 3, 2);
     score_two(&mut plain, &cand);
@@ -118,6 +126,7 @@ fn safe_arc_stops_short_of_a_hazard_that_the_reward_leads_into() {
         cost_threshold: 0.5,
         min_safe: 10,
         cost_scale: 1.0,
+        ..SafeConfig::default()
     };
     for seed in 0..5 {
         // Unconstrained, ARC goes straight for the origin, through the hazard.
@@ -152,6 +161,7 @@ fn with_too_few_safe_candidates_safe_arc_minimises_cost() {
         cost_threshold: 0.2,
         min_safe: 10,
         cost_scale: 10.0,
+        ..SafeConfig::default()
     };
     for seed in 0..5 {
         let (a, planner) = plan(Some(safe.clone()), 0.5, &hazard, seed);

@@ -286,7 +286,8 @@ impl Planner {
     }
 
     /// safeARC (spec §2.7, Algorithm 4): with `Some`, every candidate's H-step cost
-    /// (`safe.cost_scale` × the task's cost on the predicted states, discounted like the rewards)
+    /// (`safe.cost_scale` × the task's cost on the predicted states, discounted like the rewards
+    /// unless `safe.discount_cost` is false)
     /// is rolled out too, and its worst case over members × particles C decides the weights: if
     /// at least `safe.min_safe` candidates have C < `safe.cost_threshold`, only those are weighted,
     /// by exp((R − max R)/η); otherwise all are, by exp(−(C − min C)/η). ARC only.
@@ -312,8 +313,10 @@ impl Planner {
                 )));
             }
         }
-        self.scorer
-            .set_cost(safe.as_ref().map(|s| s.cost_scale as f32));
+        self.scorer.set_cost(
+            safe.as_ref().map(|s| s.cost_scale as f32),
+            safe.as_ref().is_none_or(|s| s.discount_cost),
+        );
         self.safe = safe;
         Ok(())
     }

@@ -12,8 +12,9 @@
 //! runs all H transitions and scores `Σ_{t=1}^{H} γ^{t−1} r̂(s_t, a_t)`.
 //!
 //! With a cost ([`Scorer::set_cost`], safeARC, Algorithm 4) every row also sums
-//! `scale · γ^{t−1} · c(s_{t+1})` of the task's cost on the predicted states while it is alive, and
-//! [`Scorer::worst_cost`] gives each candidate's worst case over members × particles.
+//! `scale · γ^{t−1} · c(s_{t+1})` of the task's cost on the predicted states while it is alive
+//! (`scale · c(s_{t+1})` undiscounted), and [`Scorer::worst_cost`] gives each candidate's worst
+//! case over members × particles.
 
 use super::{Dynamics, Value};
 use crate::config::TerminalQ;
@@ -32,6 +33,8 @@ pub struct Scorer {
     no_terminal_value: bool,
     /// The scale of the task's cost on predicted states; `None`: costs are not rolled out.
     cost_scale: Option<f32>,
+    /// Whether the rolled-out cost is discounted by γ^{t−1} like the rewards.
+    cost_discounted: bool,
     /// Per row: the summed cost, and the cost of one step.
     cost_sum: Vec<f32>,
     cost_step: Vec<f32>,
@@ -63,10 +66,11 @@ impl Scorer {
         self.no_terminal_value = !on;
     }
 
-    /// `Some(scale)`: roll out the task's cost on the predicted states too (safeARC); `None`:
-    /// rewards only.
-    pub fn set_cost(&mut self, scale: Option<f32>) {
+    /// `Some(scale)`: roll out the task's cost on the predicted states too (safeARC), discounted
+    /// by γ^{t−1} as the rewards are (`discounted`) or summed plainly; `None`: rewards only.
+    pub fn set_cost(&mut self, scale: Option<f32>, discounted: bool) {
         self.cost_scale = scale;
+        self.cost_discounted = discounted;
     }
 
     /// Each candidate's worst-case summed cost over members × particles, from the last
@@ -138,7 +142,7 @@ impl Scorer {
         let ret = &mut self.ret[..rows];
         let alive = &mut self.alive[..rows];
         let term = &mut self.term[..rows];
-        let cost_scale = self.cost_scale;
+        let (cost_scale, cost_discounted) = (self.cost_scale, self.cost_discounted);
         let (cost_sum, cost_step) = match cost_scale {
             Some(_) => (&mut self.cost_sum[..rows], &mut self.cost_step[..rows]),
             None => (&mut self.cost_sum[..0], &mut self.cost_step[..0]),
@@ -187,7 +191,7 @@ impl Scorer {
             if let Some(scale) = cost_scale {
                 // The cost of the state reached counts, even if that state is terminal.
                 task.cost(next, cost_step);
-                let w = disc * scale;
+                let w = if cost_discounted { disc * scale } else { scale };
                 for ((c, &cs), &al) in cost_sum.iter_mut().zip(cost_step.iter()).zip(alive.iter()) {
                     if al {
                         *c += w * cs;
