@@ -121,3 +121,49 @@ fn copy_dir(from: &std::path::Path, to: &std::path::Path) {
         }
     }
 }
+
+#[test]
+fn a_fixed_temperature_stays_fixed_through_updates() {
+    // The safety presets run with `sac.learn_alpha = false`: α must stay exp(init_log_alpha)
+    // while critics and actor learn; with the default rule the same updates move it.
+    use loop_rl::agents::{SacAgent, Transition};
+    use loop_rl::config::SacConfig;
+    let space = loop_envs::BoxSpace::uniform(2, -1.0, 1.0);
+    let alpha_after = |learn: bool| {
+        let cfg = SacConfig {
+            actor_hidden: vec![16, 16],
+            critic_hidden: vec![16, 16],
+            batch_size: 32,
+            learn_alpha: learn,
+            init_log_alpha: -6.9,
+            ..SacConfig::default()
+        };
+        let mut agent = SacAgent::new(&cfg, 3, &space, &loop_rl::Seeds::new(3)).unwrap();
+        for i in 0..64 {
+            let x = i as f64 / 64.0;
+            let obs = [x, -x, 0.5];
+            let next = [x + 0.01, -x, 0.5];
+            agent.store(&Transition {
+                obs: &obs,
+                action: &[x as f32, 0.0],
+                reward: x,
+                cost: 0.0,
+                next_obs: &next,
+                terminated: false,
+                truncated: false,
+            });
+        }
+        for _ in 0..50 {
+            agent.update().unwrap();
+        }
+        agent.alpha()
+    };
+    let fixed = f64::from(-6.9f32).exp();
+    let kept = alpha_after(false);
+    assert_eq!(kept, fixed, "a fixed α is not stepped");
+    let learned = alpha_after(true);
+    assert!(
+        (learned - fixed).abs() > 1e-3 * fixed,
+        "a learned α moves in 50 updates: {learned} vs {fixed}"
+    );
+}
