@@ -6,8 +6,9 @@
 # learner and LOOP on the same 5 episodes), the β_pess = 0 ablation of Table 6 (a one-point
 # `offline sweep` per run, on the run's own evaluation episodes), and Table 5 (`offline table`).
 # Budgets are this machine's (2 cores), far below the papers' 1M gradient steps: CRR 15k steps,
-# PLAS 10k VAE + 15k policy steps, ensembles capped at 40 epochs. Each job uses one thread; JOBS
-# jobs run in parallel.
+# PLAS 10k VAE + 15k policy steps, ensembles capped at 40 epochs (the exceptions are below). Each
+# job uses one thread; JOBS jobs run in parallel. Run it again after an interruption: finished
+# steps are kept (`<run>.done`), an interrupted run resumes from its last checkpoint.
 #
 # usage: scripts/offline_reference_runs.sh [OUT=runs/offline-reference] [JOBS=2] [SEEDS="0"]
 set -euo pipefail
@@ -18,15 +19,17 @@ SEEDS=${3:-0}
 BIN=${LOOP_RL_BIN:-./target/release/loop-rl}
 [ -x "$BIN" ] || { scripts/setup.sh && cargo build --release --locked -p loop-rl; }
 KINDS="random medium medium-replay medium-expert"
-one=(--set run.threads=1)
 
-for task in HalfCheetah-v5 Hopper-v5; do
+# The two tasks' datasets side by side (an interrupted SAC source run resumes).
+make_one() {
+  task=$1
   dir="$OUT/datasets/${task,,}"
-  [ -f "$dir/${task%%-*}-medium-expert-v5.hdf5" ] ||
-    "$BIN" dataset make --env "$task" --kind all --size 100000 --sac-steps 100000 --eval-every 5000 \
-      --out "$dir" "${one[@]}"
-done
-
+  [ -f "$dir.done" ] && return
+  mkdir -p "$dir"
+  "$BIN" dataset make --env "$task" --kind all --size 100000 --sac-steps 100000 --eval-every 5000 \
+    --out "$dir" --set run.threads=1 >> "$dir.log" 2>&1 && touch "$dir.done" ||
+    echo "FAILED: dataset make $task (see $dir.log)"
+}
 jobs=()
 for task in halfcheetah hopper; do
   for kind in $KINDS; do
@@ -39,30 +42,48 @@ fit_one() {
   model="$OUT/models/$task-$kind-v5"
   [ -f "$model.done" ] && return
   mkdir -p "$OUT/models"
+  # The documented runs' epoch caps: 40, halfcheetah-medium 100, hopper-medium-expert 20.
+  case "$task-$kind" in halfcheetah-medium) epochs=100 ;; hopper-medium-expert) epochs=20 ;;
+    *) epochs=40 ;; esac
   "$BIN" model fit --data "$data" --out "$model" --seed 0 --set run.threads=1 \
-    --set model.max_epochs=40 > "$model.log" 2>&1 && touch "$model.done"
+    --set model.max_epochs=$epochs > "$model.log" 2>&1 && touch "$model.done" ||
+    echo "FAILED: model fit $model (see $model.log)"
 }
 train_one() {
   read -r task kind algo seed <<<"$1"
   data="$OUT/datasets/$task-v5/$task-$kind-v5.hdf5"
   run="$OUT/runs/$task-$kind/$algo/$seed"
-  [ -f "$run/metrics.csv" ] && return
+  [ -f "$run.done" ] && return
   mkdir -p "$(dirname "$run")"
-  if [ "$algo" = loop-crr ]; then steps=15000; extra=(); else
+  # CRR 15k gradient steps (halfcheetah-medium 20k), PLAS 10k VAE + 15k policy steps.
+  if [ "$algo" = loop-crr ]; then steps=15000; extra=()
+    [ "$task-$kind" = halfcheetah-medium ] && steps=20000
+  else
     steps=25000; extra=(--set plas.vae_steps=10000); fi
-  "$BIN" train --algo "$algo" --dataset "$data" --seed "$seed" --steps "$steps" --out "$run" \
-    --set offline.model="$OUT/models/$task-$kind-v5" --set run.eval_every=5000 \
-    --set run.checkpoint_every=5000 --set run.eval_episodes=5 --set run.threads=1 \
-    "${extra[@]}" > "$run.log" 2>&1 || echo "FAILED: $run (see $run.log)"
-  # Table 6: the same run re-planned with β_pess = 0.
+  if [ -f "$run.trained" ]; then :
+  elif compgen -G "$run/checkpoints/step-*" > /dev/null; then
+    # Interrupted: continue from its last checkpoint (exact).
+    "$BIN" train --resume "$run" >> "$run.log" 2>&1 && touch "$run.trained" ||
+      { echo "FAILED: $run (see $run.log)"; return; }
+  else
+    rm -rf "$run"
+    "$BIN" train --algo "$algo" --dataset "$data" --seed "$seed" --steps "$steps" --out "$run" \
+      --set offline.model="$OUT/models/$task-$kind-v5" --set run.eval_every=5000 \
+      --set run.checkpoint_every=5000 --set run.eval_episodes=5 --set run.threads=1 \
+      "${extra[@]}" > "$run.log" 2>&1 && touch "$run.trained" ||
+      { echo "FAILED: $run (see $run.log)"; return; }
+  fi
+  # Table 6: the same run re-planned with β_pess = 0 (the sweep resumes its own points).
   h=$(grep -m1 '^horizon = ' "$run/config.toml" | cut -d' ' -f3)
   t=$(grep -m1 '^temperature = ' "$run/config.toml" | cut -d' ' -f3)
   s=$(grep -m1 '^actor_noise_std = ' "$run/config.toml" | cut -d' ' -f3)
   "$BIN" offline sweep "$run" --horizon "$h" --inv-eta "$(python3 -c "print(1.0/$t)")" \
-    --beta-pess 0 --sigma "$s" --episodes 1 --out "$run/ablation-b0" > "$run/ablation-b0.log" 2>&1
+    --beta-pess 0 --sigma "$s" --episodes 1 --out "$run/ablation-b0" >> "$run/ablation-b0.log" 2>&1 &&
+    touch "$run.done" || echo "FAILED: ablation of $run (see $run/ablation-b0.log)"
 }
-export -f fit_one train_one
+export -f make_one fit_one train_one
 export OUT BIN
+printf '%s\n' HalfCheetah-v5 Hopper-v5 | xargs -P "$JOBS" -I{} bash -c 'make_one "{}"'
 printf '%s\n' "${jobs[@]}" | xargs -P "$JOBS" -I{} bash -c 'fit_one "{}"'
 runs=()
 for seed in $SEEDS; do

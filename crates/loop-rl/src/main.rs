@@ -141,8 +141,17 @@ fn cmd_offline(command: OfflineCommand) -> anyhow::Result<()> {
             Ok(())
         }
         OfflineCommand::Table(args) => {
-            let results = loop_rl::report::offline::collect(&args.runs)?;
-            let (md, csv) = loop_rl::report::offline::table(&results);
+            let found = loop_rl::report::offline::collect(&args.runs)?;
+            for u in &found.unfinished {
+                eprintln!(
+                    "skipped unfinished run {}: last evaluated at step {} of {} (continue it with `loop-rl train --resume {}`)",
+                    u.dir.display(),
+                    u.evaluated_at,
+                    u.steps,
+                    u.dir.display()
+                );
+            }
+            let (md, csv) = loop_rl::report::offline::table(&found.results);
             print!("{md}");
             if let Some(dir) = &args.out {
                 std::fs::create_dir_all(dir)

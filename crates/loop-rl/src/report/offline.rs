@@ -45,7 +45,30 @@ pub fn dataset_kind(path: &str, family: &str) -> String {
     kind
 }
 
-fn read_result(dir: &Path) -> Result<Option<OfflineResult>> {
+/// A LOOP offline run whose last evaluation is before its final step (stopped, or still
+/// training): its scores are not the run's result, so the table leaves it out.
+#[derive(Debug, Clone, PartialEq)]
+pub struct UnfinishedRun {
+    pub dir: PathBuf,
+    /// The step of its last evaluation (0 when it has none).
+    pub evaluated_at: u64,
+    /// `run.steps` of its config.
+    pub steps: u64,
+}
+
+/// What `offline table` found under its directories.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Collected {
+    pub results: Vec<OfflineResult>,
+    pub unfinished: Vec<UnfinishedRun>,
+}
+
+enum RunResult {
+    Finished(OfflineResult),
+    Unfinished(UnfinishedRun),
+}
+
+fn read_result(dir: &Path) -> Result<Option<RunResult>> {
     let file = dir.join("config.toml");
     let text = std::fs::read_to_string(&file).at(&file)?;
     let table: toml::Table = text
@@ -69,39 +92,68 @@ fn read_result(dir: &Path) -> Result<Option<OfflineResult>> {
         .next()
         .unwrap_or_default()
         .to_ascii_lowercase();
-    let cols = read_columns(&dir.join("metrics.csv"), &["eval_score", "eval_base_score"])?;
-    let last = cols[0]
-        .iter()
-        .zip(&cols[1])
+    let steps = table
+        .get("run")
+        .and_then(|s| s.get("steps"))
+        .and_then(|v| v.as_integer())
+        .and_then(|v| u64::try_from(v).ok())
+        .ok_or_else(|| Error::Input(format!("{}: no integer run.steps", file.display())))?;
+    let cols = read_columns(
+        &dir.join("metrics.csv"),
+        &["step", "eval_score", "eval_base_score"],
+    )?;
+    let last = (0..cols[0].len())
         .rev()
-        .find_map(|(l, b)| Some(((*l)?, (*b)?)));
-    let Some((loop_score, base_score)) = last else {
-        return Ok(None);
-    };
-    Ok(Some(OfflineResult {
-        dir: dir.to_path_buf(),
-        dataset: dataset_kind(&get("offline", "dataset"), &family),
-        task: family,
-        base: base.to_string(),
-        base_score,
-        loop_score,
-    }))
+        .find_map(|i| Some((cols[0][i]?, cols[1][i]?, cols[2][i]?)));
+    // The offline loop always evaluates at its final step, so a finished run's last scored row
+    // is at run.steps (or beyond it, for a run resumed with a smaller --steps).
+    match last {
+        Some((step, loop_score, base_score)) if step >= steps as f64 => {
+            Ok(Some(RunResult::Finished(OfflineResult {
+                dir: dir.to_path_buf(),
+                dataset: dataset_kind(&get("offline", "dataset"), &family),
+                task: family,
+                base: base.to_string(),
+                base_score,
+                loop_score,
+            })))
+        }
+        _ => Ok(Some(RunResult::Unfinished(UnfinishedRun {
+            dir: dir.to_path_buf(),
+            evaluated_at: last.map_or(0, |(step, _, _)| step as u64),
+            steps,
+        }))),
+    }
 }
 
-/// The LOOP offline runs under `roots` that have evaluated (others are skipped).
-pub fn collect(roots: &[PathBuf]) -> Result<Vec<OfflineResult>> {
-    let mut out = Vec::new();
+/// The LOOP offline runs under `roots`: the finished ones' final scores, and the unfinished ones
+/// apart (other runs are ignored). An error when none has finished.
+pub fn collect(roots: &[PathBuf]) -> Result<Collected> {
+    let mut found = Collected {
+        results: Vec::new(),
+        unfinished: Vec::new(),
+    };
     for dir in find_runs(roots)? {
-        if let Some(r) = read_result(&dir)? {
-            out.push(r);
+        match read_result(&dir)? {
+            Some(RunResult::Finished(r)) => found.results.push(r),
+            Some(RunResult::Unfinished(u)) => found.unfinished.push(u),
+            None => {}
         }
     }
-    if out.is_empty() {
-        return Err(Error::Input(
-            "no evaluated loop-crr or loop-plas runs (with eval_score and eval_base_score) under the given directories".into(),
-        ));
+    if found.results.is_empty() {
+        return Err(Error::Input(format!(
+            "no finished loop-crr or loop-plas runs (evaluated at their last step, with eval_score and eval_base_score) under the given directories{}",
+            if found.unfinished.is_empty() {
+                String::new()
+            } else {
+                format!(
+                    "; {} unfinished: resume them with `loop-rl train --resume DIR`",
+                    found.unfinished.len()
+                )
+            }
+        )));
     }
-    Ok(out)
+    Ok(found)
 }
 
 fn mean_std(v: &[f64]) -> (f64, f64) {
@@ -202,6 +254,75 @@ mod tests {
         );
         assert_eq!(k("hopper-random-v2.hdf5", "hopper"), "random");
         assert_eq!(k("my-data.npz", "hopper"), "my-data");
+    }
+
+    /// A loop-crr run directory with `steps` and evaluations at `evals` (step, LOOP, base).
+    fn write_run(dir: &Path, steps: u64, evals: &[(u64, f64, f64)]) {
+        std::fs::create_dir_all(dir).unwrap();
+        std::fs::write(
+            dir.join("config.toml"),
+            format!(
+                "[run]\nalgo = \"loop-crr\"\nsteps = {steps}\n[env]\nid = \"Hopper-v5\"\n[offline]\ndataset = \"/d/hopper-medium-v5.hdf5\"\n"
+            ),
+        )
+        .unwrap();
+        let mut csv = String::from("step,eval_return,eval_score,eval_base_score\n");
+        for (step, l, b) in evals {
+            csv.push_str(&format!("{step},1.0,{l},{b}\n"));
+        }
+        std::fs::write(dir.join("metrics.csv"), csv).unwrap();
+    }
+
+    #[test]
+    fn collect_keeps_finished_runs_and_sets_unfinished_ones_apart() {
+        let root = tempfile::tempdir().unwrap();
+        let r = root.path();
+        write_run(
+            &r.join("done"),
+            2000,
+            &[(1000, 30.0, 20.0), (2000, 50.0, 40.0)],
+        );
+        write_run(&r.join("stopped"), 2000, &[(1000, 99.0, 1.0)]);
+        write_run(&r.join("fresh"), 2000, &[]);
+        let found = collect(&[r.to_path_buf()]).unwrap();
+        assert_eq!(found.results.len(), 1);
+        let done = &found.results[0];
+        assert_eq!(
+            (
+                done.dataset.as_str(),
+                done.task.as_str(),
+                done.base.as_str()
+            ),
+            ("medium", "hopper", "crr")
+        );
+        assert_eq!((done.loop_score, done.base_score), (50.0, 40.0));
+        let mut unfinished: Vec<(String, u64, u64)> = found
+            .unfinished
+            .iter()
+            .map(|u| {
+                let name = u.dir.file_name().unwrap().to_string_lossy().to_string();
+                (name, u.evaluated_at, u.steps)
+            })
+            .collect();
+        unfinished.sort();
+        assert_eq!(
+            unfinished,
+            [
+                ("fresh".to_string(), 0, 2000),
+                ("stopped".to_string(), 1000, 2000)
+            ]
+        );
+
+        // Only unfinished runs: an error that says what to do.
+        let only = tempfile::tempdir().unwrap();
+        write_run(&only.path().join("stopped"), 2000, &[(1000, 99.0, 1.0)]);
+        let err = collect(&[only.path().to_path_buf()])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("1 unfinished") && err.contains("--resume"),
+            "{err}"
+        );
     }
 
     #[test]
