@@ -6,7 +6,7 @@ mod plan_common;
 
 use loop_envs::TaskFns;
 use loop_rl::config::{PlannerConfig, SafeConfig, TerminalQ};
-use loop_rl::plan::{Planner, Scorer};
+use loop_rl::plan::{CostRollout, Planner, Scorer};
 use plan_common::{ConstActor, Constant, Linear, Quadratic};
 use rand::SeedableRng;
 use rand_pcg::Pcg64;
@@ -64,7 +64,10 @@ fn score_two(scorer: &mut Scorer, cand: &[f32]) {
 fn scorer_sums_the_discounted_scaled_cost_of_the_predicted_states() {
     // H = 3 with a terminal value: the states s1, s2 are predicted and cost.
     let mut scorer = Scorer::new(1, 1, 3, 2);
-    scorer.set_cost(Some(2.0), true);
+    scorer.set_cost(Some(CostRollout {
+        scale: 2.0,
+        discounted: true,
+    }));
     let cand = [0.1f32, 0.2, 0.3, -0.5, 0.0, 0.0];
     score_two(&mut scorer, &cand);
     let worst = scorer.worst_cost();
@@ -73,7 +76,10 @@ fn scorer_sums_the_discounted_scaled_cost_of_the_predicted_states() {
     assert!((worst[0] - 2.64).abs() < 1e-5, "{}", worst[0]);
     assert!(worst[1].abs() < 1e-6, "{}", worst[1]);
     // Undiscounted (the authors' code): 2·(0.6 + 0.8).
-    scorer.set_cost(Some(2.0), false);
+    scorer.set_cost(Some(CostRollout {
+        scale: 2.0,
+        discounted: false,
+    }));
     score_two(&mut scorer, &cand);
     assert!(
         (scorer.worst_cost()[0] - 2.8).abs() < 1e-5,

@@ -19,7 +19,7 @@ mod mppi;
 pub mod scorer;
 
 pub use adapters::{ActorWorkspace, CriticValue, CriticWorkspace, DeterministicActor};
-pub use scorer::Scorer;
+pub use scorer::{CostRollout, Scorer};
 
 use crate::config::{PlannerConfig, PlannerKind, SafeConfig, ShiftFill, TerminalQ, TrainAction};
 use crate::error::{Error, Result};
@@ -313,10 +313,10 @@ impl Planner {
                 )));
             }
         }
-        self.scorer.set_cost(
-            safe.as_ref().map(|s| s.cost_scale as f32),
-            safe.as_ref().is_none_or(|s| s.discount_cost),
-        );
+        self.scorer.set_cost(safe.as_ref().map(|s| CostRollout {
+            scale: s.cost_scale as f32,
+            discounted: s.discount_cost,
+        }));
         self.safe = safe;
         Ok(())
     }

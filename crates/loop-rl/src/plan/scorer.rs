@@ -22,6 +22,15 @@ use crate::error::{Error, Result};
 use loop_envs::TaskFns;
 use rand::RngCore;
 
+/// How [`Scorer`] sums a candidate's cost: `scale` × the task's cost of each predicted state,
+/// times γ^{t−1} like the rewards when `discounted` (Algorithm 4), plainly otherwise (the
+/// authors' code).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CostRollout {
+    pub scale: f32,
+    pub discounted: bool,
+}
+
 /// Buffers of the scorer; they grow to the largest `[K, C·P]` once and are then reused.
 #[derive(Debug, Default)]
 pub struct Scorer {
@@ -31,10 +40,8 @@ pub struct Scorer {
     particles: usize,
     /// false: no terminal value, H rewards instead (see the module docs).
     no_terminal_value: bool,
-    /// The scale of the task's cost on predicted states; `None`: costs are not rolled out.
-    cost_scale: Option<f32>,
-    /// Whether the rolled-out cost is discounted by γ^{t−1} like the rewards.
-    cost_discounted: bool,
+    /// How the task's cost on predicted states is summed; `None`: costs are not rolled out.
+    cost: Option<CostRollout>,
     /// Per row: the summed cost, and the cost of one step.
     cost_sum: Vec<f32>,
     cost_step: Vec<f32>,
@@ -66,11 +73,10 @@ impl Scorer {
         self.no_terminal_value = !on;
     }
 
-    /// `Some(scale)`: roll out the task's cost on the predicted states too (safeARC), discounted
-    /// by γ^{t−1} as the rewards are (`discounted`) or summed plainly; `None`: rewards only.
-    pub fn set_cost(&mut self, scale: Option<f32>, discounted: bool) {
-        self.cost_scale = scale;
-        self.cost_discounted = discounted;
+    /// `Some`: roll out the task's cost on the predicted states too (safeARC); `None`: rewards
+    /// only.
+    pub fn set_cost(&mut self, cost: Option<CostRollout>) {
+        self.cost = cost;
     }
 
     /// Each candidate's worst-case summed cost over members × particles, from the last
@@ -97,7 +103,7 @@ impl Scorer {
             self.alive.resize(rows, true);
             self.term.resize(rows, false);
         }
-        if self.cost_scale.is_some() {
+        if self.cost.is_some() {
             grow(&mut self.cost_sum, rows);
             grow(&mut self.cost_step, rows);
             if self.worst.len() < candidates {
@@ -142,8 +148,8 @@ impl Scorer {
         let ret = &mut self.ret[..rows];
         let alive = &mut self.alive[..rows];
         let term = &mut self.term[..rows];
-        let (cost_scale, cost_discounted) = (self.cost_scale, self.cost_discounted);
-        let (cost_sum, cost_step) = match cost_scale {
+        let cost = self.cost;
+        let (cost_sum, cost_step) = match cost {
             Some(_) => (&mut self.cost_sum[..rows], &mut self.cost_step[..rows]),
             None => (&mut self.cost_sum[..0], &mut self.cost_step[..0]),
         };
@@ -188,10 +194,10 @@ impl Scorer {
                     *r += disc * rw;
                 }
             }
-            if let Some(scale) = cost_scale {
+            if let Some(CostRollout { scale, discounted }) = cost {
                 // The cost of the state reached counts, even if that state is terminal.
                 task.cost(next, cost_step);
-                let w = if cost_discounted { disc * scale } else { scale };
+                let w = if discounted { disc * scale } else { scale };
                 for ((c, &cs), &al) in cost_sum.iter_mut().zip(cost_step.iter()).zip(alive.iter()) {
                     if al {
                         *c += w * cs;
@@ -215,7 +221,7 @@ impl Scorer {
             }
         }
         reduce(ret, k, candidates, p, beta_pess, &mut out[..candidates]);
-        if cost_scale.is_some() {
+        if cost.is_some() {
             let worst = &mut self.worst[..candidates];
             for (c, w) in worst.iter_mut().enumerate() {
                 *w = (0..k)
