@@ -1,4 +1,5 @@
-//! Planar locomotion: `HalfCheetah-v5`, `Hopper-v5`, `Walker2d-v5` and `Swimmer-v5`.
+//! Planar locomotion: `HalfCheetah-v5`, `Hopper-v5`, `Walker2d-v5`, `Swimmer-v5` and the LOOP
+//! authors' fixed swimmer, `SwimmerFixed-v5`.
 //!
 //! Observations drop the x position (Swimmer: x and y) and keep the rest of `qpos` and all of
 //! `qvel`; Hopper and Walker2d clip `qvel` to [-10, 10]. The forward reward is the x velocity of
@@ -79,6 +80,47 @@ impl Task for Swimmer {
     fn outcome(_: &Sim, velocity: [f64; 2], action: &[f32], _: &[f64]) -> (f64, bool) {
         let forward = 1.0 * velocity[0];
         (forward - ctrl_cost_f32(1e-4, action) as f64, false)
+    }
+    fn task_fns() -> Arc<dyn TaskFns> {
+        Arc::new(NeverTerminal)
+    }
+}
+
+/// `SwimmerFixed-v5`: `Swimmer-v5`'s model, observation and control cost, with the LOOP authors'
+/// "fixed swimmer" forward reward (their `envs/swimmer.py` on `fixed_swimmer.xml`): the x
+/// velocity of the swimmer's front tip instead of its root's.
+///
+/// Their model is Gymnasium's swimmer shifted by −1.5 along x (three capsules of length 1 from
+/// the tip at the body origin, the root hinge at their middle, collisions off either way), so the
+/// generalised coordinates and their dynamics are the same; Gymnasium's torso capsule runs from
+/// x = 1.5 to 0.5 in the torso frame, so the tip's x is `qpos[0] + 1.5·cos(qpos[2])`. Their
+/// reward read the tip from mujoco-py's `site_xpos` after the step, which MuJoCo computes before
+/// the last integration; here it is taken from `qpos` after the step, as Gymnasium v5 does for
+/// the root.
+pub struct SwimmerFixed;
+
+/// The front tip's distance from the torso frame's origin in Gymnasium's `swimmer.xml`.
+const SWIMMER_TIP: f64 = 1.5;
+
+impl Task for SwimmerFixed {
+    const ID: &'static str = "SwimmerFixed-v5";
+    const XML: &'static str = "swimmer.xml";
+    const FRAME_SKIP: usize = 4;
+    const NOISE: ResetNoise = ResetNoise::Uniform(0.1);
+    const SOURCE: &'static str = "swimmer_v5.py with the LOOP authors' front-tip reward";
+
+    fn position(sim: &Sim) -> [f64; 2] {
+        let q = sim.data().qpos();
+        [
+            q[0] + SWIMMER_TIP * q[2].cos(),
+            q[1] + SWIMMER_TIP * q[2].sin(),
+        ]
+    }
+    fn observe(sim: &Sim, obs: &mut Vec<f64>) {
+        Swimmer::observe(sim, obs);
+    }
+    fn outcome(sim: &Sim, velocity: [f64; 2], action: &[f32], obs: &[f64]) -> (f64, bool) {
+        Swimmer::outcome(sim, velocity, action, obs)
     }
     fn task_fns() -> Arc<dyn TaskFns> {
         Arc::new(NeverTerminal)

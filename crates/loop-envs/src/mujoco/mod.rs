@@ -35,7 +35,9 @@ use crate::space::BoxSpace;
 pub use ant::{Ant, AntTerminal, AntTruncatedObs};
 pub use humanoid::{Humanoid, HumanoidTerminal, HumanoidTruncatedObs};
 pub use inverted_pendulum::{InvertedPendulum, InvertedPendulumTerminal};
-pub use locomotion::{HalfCheetah, Hopper, HopperTerminal, Swimmer, Walker2d, Walker2dTerminal};
+pub use locomotion::{
+    HalfCheetah, Hopper, HopperTerminal, Swimmer, SwimmerFixed, Walker2d, Walker2dTerminal,
+};
 
 /// The MuJoCo version that mujoco-rs 7.0.0's bindings were generated for, as `mj_version()`.
 pub const MUJOCO_VERSION: i32 = mujoco_c::mjVERSION_HEADER as i32;
@@ -392,6 +394,9 @@ pub fn ant_truncated_obs() -> Result<Box<dyn Env>, EnvError> {
 pub fn swimmer() -> Result<Box<dyn Env>, EnvError> {
     MujocoEnv::<Swimmer>::boxed()
 }
+pub fn swimmer_fixed() -> Result<Box<dyn Env>, EnvError> {
+    MujocoEnv::<SwimmerFixed>::boxed()
+}
 pub fn inverted_pendulum() -> Result<Box<dyn Env>, EnvError> {
     MujocoEnv::<InvertedPendulum>::boxed()
 }
@@ -406,7 +411,7 @@ pub fn humanoid_truncated_obs() -> Result<Box<dyn Env>, EnvError> {
 pub type Builder = fn() -> Result<Box<dyn Env>, EnvError>;
 
 /// Every MuJoCo task: id and builder, in listing order.
-pub fn tasks() -> [(&'static str, Builder); 9] {
+pub fn tasks() -> [(&'static str, Builder); 10] {
     [
         (HalfCheetah::ID, half_cheetah),
         (Hopper::ID, hopper),
@@ -414,6 +419,7 @@ pub fn tasks() -> [(&'static str, Builder); 9] {
         (Ant::ID, ant),
         (AntTruncatedObs::ID, ant_truncated_obs),
         (Swimmer::ID, swimmer),
+        (SwimmerFixed::ID, swimmer_fixed),
         (InvertedPendulum::ID, inverted_pendulum),
         (Humanoid::ID, humanoid),
         (HumanoidTruncatedObs::ID, humanoid_truncated_obs),
