@@ -333,7 +333,9 @@ pub struct ModelConfig {
     /// Relative hold-out improvement that counts as progress for early stopping (0.01 = 1 %);
     /// restore-best keeps any improvement.
     pub improvement: f64,
-    /// Cap on epochs per training call.
+    /// Cap on epochs per training call (0: none, the default: the appendix trains "till
+    /// convergence" and the authors' code has no cap). A fit that a cap ends, not early
+    /// stopping, says so in the log.
     pub max_epochs: usize,
     /// Cap on minibatch updates per training call (0: none, the spec's schedule). With a cap the
     /// cost of a refit stops growing with the buffer: the last epoch may be cut short, and the
@@ -363,7 +365,7 @@ impl Default for ModelConfig {
             max_holdout: 5_000,
             patience: 5,
             improvement: 0.01,
-            max_epochs: 100,
+            max_epochs: 0,
             max_updates: 0,
             restore_best: true,
             train_every: 250,
@@ -427,13 +429,39 @@ pub enum TrainAction {
     Mean,
 }
 
+/// How ARC's ⌊β·N⌋ actor candidates are drawn.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ActorCandidates {
+    /// Every one from the deterministic actor (spec §2.4 step 2; the authors' ARC).
+    Deterministic,
+    /// The first from the deterministic actor, the others each from its own rollout of the
+    /// stochastic actor (the authors' safeARC, whose 4 stochastic rows were one broadcast sample;
+    /// here each is drawn independently).
+    OneDeterministic,
+}
+
+/// The pessimism statistic that `planner.beta_pess` multiplies (offline ARC).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Pessimism {
+    /// The variance across members of the per-member mean return (Algorithm 3 line 25, spec
+    /// §2.4 step 5): score = mean − β_pess · Var_k(mean_p R).
+    MemberVariance,
+    /// The standard deviation over the particles of each member (the authors' code, on which
+    /// Table 4's β_pess were tuned), averaged over members: score = mean_k(mean_p R − β_pess ·
+    /// std_p R). The authors' code kept only the last member's term; this averages all.
+    ParticleStd,
+}
+
 /// The planner (spec §2.4, appendix Table 3).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PlannerConfig {
     /// `arc`, `cem` or `mppi`.
     pub kind: PlannerKind,
-    /// H, the planning horizon.
+    /// H, the planning horizon. 0: no planning, the actor itself acts (appendix B.3's special
+    /// case: stochastic in training, its mean in evaluation; ARC with an actor only).
     pub horizon: usize,
     /// N, Gaussian candidates per iteration.
     pub population: usize,
@@ -466,12 +494,23 @@ pub struct PlannerConfig {
     pub beta_pess: f64,
     /// Compute only the elite members.
     pub elites_only: bool,
-    /// CEM: candidates kept as elites per iteration.
+    /// CEM: candidates kept as elites per iteration (20: the authors' config for CEM and
+    /// PETS-restricted, `mpc_config.CEM.num_elites`).
     pub cem_elites: usize,
     /// σ of the Gaussian noise added to actor candidates (offline ARC).
     pub actor_noise_std: f64,
     /// Where that noise enters: `sequence` (the authors' code) or `rollout`.
     pub actor_noise: ActorNoise,
+    /// How the actor candidates are drawn: `deterministic` (default) or `one-deterministic`
+    /// (the authors' safeARC: one deterministic, the rest from the stochastic actor).
+    pub actor_candidates: ActorCandidates,
+    /// The statistic β_pess multiplies: `member-variance` (the appendix, default) or
+    /// `particle-std` (the authors' code).
+    pub pessimism: Pessimism,
+    /// β of the authors' offline action smoothing (0: off, the default): each candidate's
+    /// action t becomes (1 − β)·a_t + β·(the previous step's plan at slot min(t, H − 2)), from
+    /// the second step of an episode on, with H ≥ 2.
+    pub action_smoothing: f64,
 }
 
 impl Default for PlannerConfig {
@@ -493,9 +532,12 @@ impl Default for PlannerConfig {
             train_action: TrainAction::Sample,
             beta_pess: 0.0,
             elites_only: true,
-            cem_elites: 10,
+            cem_elites: 20,
             actor_noise_std: 0.0,
             actor_noise: ActorNoise::Sequence,
+            actor_candidates: ActorCandidates::Deterministic,
+            pessimism: Pessimism::MemberVariance,
+            action_smoothing: 0.0,
         }
     }
 }
@@ -513,6 +555,20 @@ pub struct SafeConfig {
     /// Discount the H-step cost by γ^{t−1} as Algorithm 4 (appendix B.3) writes it; false sums
     /// it plainly, as the authors' code does.
     pub discount_cost: bool,
+    /// Count the cost of the current state s_1 too: C = Σ_{t=1}^{H} γ^{t−1} ĉ(s_t), as
+    /// Algorithm 4 and the authors' code do (default). false: only the H − 1 predicted states,
+    /// Σ_{t=1}^{H−1} γ^{t−1} c(s_{t+1}) (the rule before; it differs when the robot already
+    /// stands in a hazard).
+    pub cost_includes_current_state: bool,
+    /// The action safeARC executes in training: `mean`, the first action of μ_T (Algorithm 4
+    /// outputs μ_T and the authors' safeARC returns it; default), or `sample` (ARC's rule: a
+    /// candidate drawn by weight).
+    pub train_action: TrainAction,
+    /// The authors' adaptive iterations: after iteration 5 (and every 6th after it) the variance
+    /// restarts at 1.5^k × its initial value, and from iteration 6 on safeARC stops as soon as at
+    /// least `min_safe` candidates are safe; `planner.iterations` stays the cap. false (default):
+    /// `planner.iterations` every step, as Algorithm 4 and appendix C.4 (8 iterations) say.
+    pub adaptive_iterations: bool,
 }
 
 impl Default for SafeConfig {
@@ -522,6 +578,9 @@ impl Default for SafeConfig {
             min_safe: 10,
             cost_scale: 10.0,
             discount_cost: true,
+            cost_includes_current_state: true,
+            train_action: TrainAction::Mean,
+            adaptive_iterations: false,
         }
     }
 }
@@ -746,7 +805,7 @@ pub const PRESETS: &[(&str, &str, &str)] = &[
     ),
     (
         "swimmer",
-        "Swimmer-v5, 100k steps, Table 3 ARC settings",
+        "SwimmerFixed-v5 (the authors' fixed swimmer), 100k steps, Table 3 ARC settings",
         include_str!("../presets/swimmer.toml"),
     ),
     (
@@ -761,8 +820,13 @@ pub const PRESETS: &[(&str, &str, &str)] = &[
     ),
     (
         "safety-pointgoal1-ppo-lag",
-        "PPO-Lagrangian (OmniSafe defaults) on SafetyPointGoal1-v0-loop, 200k steps (1M env steps)",
+        "PPO-Lagrangian (OmniSafe defaults) on SafetyPointGoal1-v0-loop, 200k steps (1M env steps), cost limit 4.2 = safeLOOP's asymptotic cost (appendix C.4)",
         include_str!("../presets/safety-pointgoal1-ppo-lag.toml"),
+    ),
+    (
+        "safety-pointgoal1-ppo-lag-25",
+        "As safety-pointgoal1-ppo-lag with Safety-Gymnasium's benchmark cost limit 25",
+        include_str!("../presets/safety-pointgoal1-ppo-lag-25.toml"),
     ),
     (
         "safety-cargoal1",
@@ -1034,9 +1098,7 @@ impl Config {
             ("model.ensemble_size", self.model.ensemble_size),
             ("model.elites", self.model.elites),
             ("model.batch_size", self.model.batch_size),
-            ("model.max_epochs", self.model.max_epochs),
             ("model.train_every", self.model.train_every),
-            ("planner.horizon", self.planner.horizon),
             ("planner.population", self.planner.population),
             ("planner.particles", self.planner.particles),
             ("planner.iterations", self.planner.iterations),
@@ -1141,8 +1203,12 @@ impl Config {
         if self.model.logvar_min >= self.model.logvar_max {
             return bad("model.logvar_min must be below model.logvar_max".into());
         }
-        if self.planner.cem_elites > self.planner.population {
-            return bad("planner.cem_elites cannot exceed planner.population".into());
+        let plans_with_cem = self.planner.kind == PlannerKind::Cem || r.algo == "pets";
+        if plans_with_cem && self.planner.cem_elites > self.planner.population {
+            return bad(format!(
+                "planner.cem_elites ({}) cannot exceed planner.population ({}) for CEM",
+                self.planner.cem_elites, self.planner.population
+            ));
         }
         for (key, v, lo, hi) in [
             (
@@ -1152,6 +1218,12 @@ impl Config {
                 1.0,
             ),
             ("planner.momentum", self.planner.momentum, 0.0, 1.0),
+            (
+                "planner.action_smoothing",
+                self.planner.action_smoothing,
+                0.0,
+                1.0,
+            ),
             (
                 "planner.mean_momentum",
                 self.planner.mean_momentum,
@@ -1290,6 +1362,36 @@ mod tests {
         );
         // Spec §2.7 (safeLOOP).
         assert_eq!((c.safe.cost_threshold, c.safe.min_safe), (0.2, 10));
+        // Issue 20: Algorithm 4's output μ_T is executed in training, its cost counts the
+        // current state, iterations are fixed; ensemble fits have no epoch cap ("till
+        // convergence"); CEM keeps the authors' 20 elites; β_pess multiplies the appendix's
+        // statistic; no action smoothing; deterministic actor candidates.
+        let safe = &c.safe;
+        assert_eq!(safe.train_action, TrainAction::Mean);
+        assert!(safe.cost_includes_current_state && !safe.adaptive_iterations);
+        assert_eq!(c.model.max_epochs, 0);
+        assert_eq!(p.cem_elites, 20);
+        assert_eq!(p.pessimism, Pessimism::MemberVariance);
+        assert_eq!(p.action_smoothing, 0.0);
+        assert_eq!(p.actor_candidates, ActorCandidates::Deterministic);
+    }
+
+    /// Issue 20 items 5, 6 and 10: the safety presets start with the authors' 10k agent steps of
+    /// uniform actions (their start_timesteps counts action-repeat steps); PPO-Lagrangian's
+    /// preset takes safeLOOP's asymptotic cost as its limit (appendix C.4) and the benchmark's 25
+    /// is a preset of its own; the swimmer preset runs the authors' fixed swimmer.
+    #[test]
+    fn presets_follow_the_authors_and_the_appendix() {
+        let build = |name: &str| ConfigBuilder::new().preset(name).unwrap().build().unwrap();
+        for name in ["safety-pointgoal1", "safety-cargoal1"] {
+            assert_eq!(build(name).sac.start_steps, 10_000, "{name}");
+        }
+        assert_eq!(build("safety-pointgoal1-ppo-lag").ppo_lag.cost_limit, 4.2);
+        assert_eq!(
+            build("safety-pointgoal1-ppo-lag-25").ppo_lag.cost_limit,
+            25.0
+        );
+        assert_eq!(build("swimmer").env.id, "SwimmerFixed-v5");
     }
 
     #[test]

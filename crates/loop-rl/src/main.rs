@@ -78,9 +78,12 @@ struct SweepArgs {
     /// β_pess values.
     #[arg(long, value_delimiter = ',', default_values_t = [0.0, 0.5, 1.0, 5.0])]
     beta_pess: Vec<f64>,
-    /// σ values of the actor noise.
-    #[arg(long, value_delimiter = ',', default_values_t = [0.01, 0.05, 0.1])]
+    /// σ values of the actor noise (the authors' grid; it covers Table 4's σ).
+    #[arg(long, value_delimiter = ',', default_values_t = [0.01, 0.05, 0.1, 0.2, 0.4, 0.8])]
     sigma: Vec<f64>,
+    /// Action-smoothing β values (planner.action_smoothing; the authors' grid: 0,0.2).
+    #[arg(long, value_delimiter = ',', default_values_t = [0.0])]
+    smoothing: Vec<f64>,
     /// Validation episodes per setting (seeds apart from the run's evaluation seeds).
     #[arg(long, default_value_t = 2)]
     episodes: usize,
@@ -109,6 +112,7 @@ fn cmd_offline(command: OfflineCommand) -> anyhow::Result<()> {
                 inv_eta: args.inv_eta,
                 beta_pess: args.beta_pess,
                 sigma: args.sigma,
+                smoothing: args.smoothing,
             };
             let s = train::offline_sweep(
                 &args.run,
@@ -127,11 +131,12 @@ fn cmd_offline(command: OfflineCommand) -> anyhow::Result<()> {
             }
             if let Some((best, loop_r, base_r)) = s.best_held_out {
                 println!(
-                    "best: h {} 1/η {} β_pess {} σ {} ({}); on the run's evaluation episodes LOOP {loop_r:.2}, base {base_r:.2}",
+                    "best: h {} 1/η {} β_pess {} σ {} smoothing {} ({}); on the run's evaluation episodes LOOP {loop_r:.2}, base {base_r:.2}",
                     best.horizon,
                     best.inv_eta,
                     best.beta_pess,
                     best.sigma,
+                    best.smoothing,
                     best.flags()
                 );
             }

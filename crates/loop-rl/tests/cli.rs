@@ -303,9 +303,11 @@ fn train_bad_inputs_are_one_line_errors() {
         &train(&d, &["--set", "planner.horizon=abc"]),
         "`planner.horizon` expects an integer, got a string",
     );
+    // H = 0 is appendix B.3's special case (the actor itself), no longer an error; a zero
+    // population still is.
     assert_user_error(
-        &train(&d, &["--set", "planner.horizon=0"]),
-        "planner.horizon must be at least 1",
+        &train(&d, &["--set", "planner.population=0"]),
+        "planner.population must be at least 1",
     );
     assert_user_error(
         &train(&d, &["--set", "planner.terminal_q=max"]),

@@ -35,6 +35,7 @@ max_epochs = 5
 train_every = 100
 [planner]
 population = 16
+cem_elites = 10
 particles = 2
 iterations = 2
 actor_fraction = 0.25
@@ -72,6 +73,25 @@ fn loop_sac_logs_planner_actor_and_model_metrics() {
     assert!(last["actor_divergence"] > 0.0);
     // ARC and the bare actor are different policies: their returns differ.
     assert_ne!(last["eval_return"], last["eval_actor_return"]);
+}
+
+/// Issue 20 item 11 (appendix B.3): with H = 0 ARC reduces to its prior, so LOOP-SAC deploys
+/// SAC's actor itself: every LOOP evaluation equals the bare actor's on the same episodes, and
+/// training acts with samples of the policy (which the divergence from its mean shows).
+#[test]
+fn loop_sac_with_horizon_zero_deploys_the_actor() {
+    let tmp = tempfile::tempdir().unwrap();
+    let mut cfg = config("loop-sac", 400);
+    cfg.planner.horizon = 0;
+    let rows = train_to_end(&cfg, tmp.path());
+    assert_eq!(rows.len(), 2);
+    for row in &rows {
+        assert_eq!(row["eval_return"], row["eval_actor_return"], "{row:?}");
+    }
+    assert!(
+        rows[1]["actor_divergence"] > 0.0,
+        "training samples the policy"
+    );
 }
 
 #[test]

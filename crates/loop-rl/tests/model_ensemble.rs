@@ -7,8 +7,9 @@ mod model_common;
 
 use loop_nn::{Device, Tensor, force_generic};
 use loop_rl::Seeds;
+use loop_rl::config::ModelConfig;
 use loop_rl::model::cli::{TransitionData, one_step_mse};
-use loop_rl::model::{DynamicsModel, FitReport, Members};
+use loop_rl::model::{DynamicsModel, FitReport, FitStop, Members};
 use model_common::{random_transitions, small_config};
 use rand::SeedableRng;
 use rand_pcg::Pcg64;
@@ -535,4 +536,37 @@ fn save_and_load_round_trip() {
     std::fs::write(dir.path().join("weights.safetensors"), b"garbage").unwrap();
     let err = DynamicsModel::load(dir.path()).unwrap_err().to_string();
     assert!(err.contains("weights.safetensors"), "{err}");
+}
+
+/// Issue 20 item 7: by default no epoch cap ends a fit (the appendix trains "till convergence"),
+/// and a fit that a cap ends, not early stopping, says so.
+#[test]
+fn fits_stop_by_early_stopping_unless_a_cap_ends_them() {
+    assert_eq!(
+        ModelConfig::default().max_epochs,
+        0,
+        "no epoch cap by default"
+    );
+    let data = random_transitions(TASK, 2000, 6);
+    let mut cfg = small_config();
+    cfg.max_epochs = 0;
+    let (_, free) = fit_with_report(&data, &cfg, 8);
+    assert_eq!(free.stopped_by, FitStop::EarlyStopping, "{free:?}");
+    assert!(free.epochs > 2, "{free:?}");
+    cfg.max_epochs = 2;
+    let (_, capped) = fit_with_report(&data, &cfg, 8);
+    assert_eq!((capped.epochs, capped.stopped_by), (2, FitStop::EpochCap));
+    assert_eq!(capped.stopped_by.cap_key(), Some("model.max_epochs"));
+    cfg.max_epochs = 0;
+    cfg.max_updates = 3;
+    let (_, budget) = fit_with_report(&data, &cfg, 8);
+    assert_eq!(budget.stopped_by, FitStop::UpdateBudget, "{budget:?}");
+    // No cap and no threshold could train forever: refused.
+    cfg.max_updates = 0;
+    cfg.improvement = 0.0;
+    let err = DynamicsModel::new(&cfg, 3, 1, &mut Seeds::new(0).rng("init"))
+        .err()
+        .map(|e| e.to_string())
+        .unwrap_or_default();
+    assert!(err.contains("may never stop"), "{err}");
 }

@@ -99,6 +99,10 @@ fn train_algo(algo: &str, dataset: &Path, out: &Path, steps: &str, extra: &[&str
         "run.threads=1",
         "--set",
         "run.eval_episodes=3",
+        // The ensemble fits of these tests keep the 100-epoch cap they were written with (the
+        // default has none: the appendix's "till convergence" takes far longer on this data).
+        "--set",
+        "model.max_epochs=100",
     ];
     args.extend_from_slice(extra);
     run(&args)
@@ -310,6 +314,17 @@ fn loop_crr_plans_on_crr_resumes_and_sweeps() {
     ] {
         assert!(last.contains_key(col), "{col} missing");
     }
+
+    // H = 0 (appendix B.3): ARC-offline reduces to the learner's own policy, so LOOP's
+    // evaluation equals the base CRR policy's on the same episodes.
+    let h0 = dir.path().join("h0");
+    let mut h0_args = schedule.to_vec();
+    h0_args.extend(["--set", "planner.horizon=0"]);
+    ok(&train_algo("loop-crr", &expert, &h0, "1000", &h0_args));
+    let h0_rows = metrics(&h0);
+    assert_eq!(h0_rows.len(), 1);
+    assert_eq!(h0_rows[0]["eval_return"], h0_rows[0]["eval_base_return"]);
+    assert_eq!(h0_rows[0]["actor_divergence"], 0.0);
 
     // Stopped after the first evaluation and resumed: the same metrics (the fitted ensemble is
     // in the checkpoint).

@@ -16,6 +16,9 @@ const HIGH: [f32; 2] = [1.0, 1.0];
 fn cfg(kind: PlannerKind) -> PlannerConfig {
     PlannerConfig {
         kind,
+        // The elites these convergence bounds were measured with (the default is now the
+        // authors' 20, which converges more slowly in 5 iterations).
+        cem_elites: 10,
         ..PlannerConfig::default()
     }
 }
@@ -431,4 +434,143 @@ fn a_shared_first_step_scores_like_the_replicated_one() {
         scores.push(out);
     }
     assert_eq!(scores[0], scores[1]);
+}
+
+/// An actor whose mean is −0.5·s and whose "sample" is a fixed +0.7, so that a test can tell
+/// which of the two the planner used.
+struct TwoFaced;
+impl loop_rl::plan::Actor for TwoFaced {
+    fn act(&mut self, obs: &[f32], _: usize, out: &mut [f32]) -> loop_rl::Result<()> {
+        for (y, s) in out.iter_mut().zip(obs) {
+            *y = -0.5 * s;
+        }
+        Ok(())
+    }
+    fn sample(
+        &mut self,
+        _: &[f32],
+        _: usize,
+        _: &mut dyn rand::RngCore,
+        out: &mut [f32],
+    ) -> loop_rl::Result<()> {
+        out.fill(0.7);
+        Ok(())
+    }
+}
+
+/// Issue 20 item 11 (appendix B.3): H = 0 reduces ARC to its prior, the actor itself: the
+/// actor's mean in evaluation, a sample of its policy in training (SAC's deployment rule), and
+/// the mean in training too with `train_action = mean`. CEM and MPPI have no prior: refused.
+#[test]
+fn horizon_zero_deploys_the_actor_itself() {
+    let c = PlannerConfig {
+        horizon: 0,
+        ..PlannerConfig::default()
+    };
+    let mut planner = Planner::new(&c, 0.99, 2, &LOW, &HIGH).unwrap();
+    let mut rng = Pcg64::seed_from_u64(0);
+    let mut act = |p: &mut Planner, explore: bool| {
+        p.act(
+            &S0,
+            explore,
+            &mut Linear::new(2, 3, 0.0, 1.0),
+            &mut Constant(0.0),
+            &mut TwoFaced,
+            &NeverTerminal,
+            &mut rng,
+        )
+        .unwrap()
+        .to_vec()
+    };
+    assert_eq!(
+        act(&mut planner, false),
+        vec![-0.25, 0.15],
+        "the actor's mean"
+    );
+    assert_eq!(
+        act(&mut planner, true),
+        vec![0.7, 0.7],
+        "a sample of the policy"
+    );
+    let mut mean_rule = Planner::new(
+        &PlannerConfig {
+            train_action: TrainAction::Mean,
+            ..c.clone()
+        },
+        0.99,
+        2,
+        &LOW,
+        &HIGH,
+    )
+    .unwrap();
+    assert_eq!(act(&mut mean_rule, true), vec![-0.25, 0.15]);
+    for kind in [PlannerKind::Cem, PlannerKind::Mppi] {
+        let err = Planner::new(&PlannerConfig { kind, ..c.clone() }, 0.99, 2, &LOW, &HIGH)
+            .err()
+            .map(|e| e.to_string())
+            .unwrap_or_default();
+        assert!(err.contains("horizon 0"), "{kind:?}: {err}");
+    }
+    let no_actor = PlannerConfig {
+        actor_fraction: 0.0,
+        ..c
+    };
+    assert!(Planner::new(&no_actor, 0.99, 2, &LOW, &HIGH).is_err());
+}
+
+/// Issue 20 item 9: the authors' offline action smoothing blends each candidate with the
+/// previous step's plan — slot t with slot t (t < H − 1), the last with slot H − 2 — from an
+/// episode's second step on; 0 (the default) leaves the candidates alone.
+#[test]
+fn action_smoothing_blends_with_the_previous_plan() {
+    let offline = |smoothing: f64| PlannerConfig {
+        horizon: 3,
+        actor_fraction: 1.0,
+        iterations: 1,
+        action_smoothing: smoothing,
+        ..PlannerConfig::default()
+    };
+    assert_eq!(PlannerConfig::default().action_smoothing, 0.0);
+    let run = |smoothing: f64| {
+        let mut p = Planner::new(&offline(smoothing), 0.99, 2, &LOW, &HIGH).unwrap();
+        // A constant actor and zero dynamics noise: every candidate is the same sequence, so
+        // the plan is exactly the blended sequence.
+        let step = |p: &mut Planner, a: f32| {
+            p.act(
+                &S0,
+                false,
+                &mut Linear::new(2, 3, 0.0, 1.0),
+                &mut Constant(0.0),
+                &mut ConstActor(vec![a, a]),
+                &NeverTerminal,
+                &mut Pcg64::seed_from_u64(1),
+            )
+            .unwrap();
+            p.solution().to_vec()
+        };
+        let first = step(&mut p, 0.8);
+        let second = step(&mut p, -0.4);
+        p.reset();
+        let after_reset = step(&mut p, -0.4);
+        (first, second, after_reset)
+    };
+    let (first, second, after_reset) = run(0.25);
+    assert_eq!(
+        first,
+        vec![0.8; 6],
+        "no previous plan at an episode's first step"
+    );
+    // 0.75·(−0.4) + 0.25·0.8 = −0.1 in every slot (the previous plan is constant).
+    for v in &second {
+        assert!((v + 0.1).abs() < 1e-6, "{second:?}");
+    }
+    assert_eq!(
+        after_reset,
+        vec![-0.4; 6],
+        "reset forgets the previous plan"
+    );
+    let (_, plain, _) = run(0.0);
+    assert_eq!(plain, vec![-0.4; 6]);
+    let bad = Planner::new(&offline(1.0), 0.99, 2, &LOW, &HIGH);
+    assert!(bad.is_err(), "β must lie in [0, 1)");
 }

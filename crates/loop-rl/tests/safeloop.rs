@@ -77,6 +77,8 @@ fn safeloop_logs_task_and_planner_costs() {
     // 16 Gaussian + 4 actor candidates.
     assert!(last["plan_safe_candidates"] <= 20.0);
     assert!(last["plan_unsafe_share"] <= 1.0);
+    // Fixed iterations by default.
+    assert_eq!(last["plan_iterations"], 2.0);
 
     // The unconstrained reference logs the task's costs but plans without them.
     let rows = train_to_end(&config("loop-sac", 200), &tmp.path().join("loop"));
@@ -95,4 +97,19 @@ fn safeloop_resumes_mid_episode_to_the_uninterrupted_run() {
         a, b,
         "resumed safeLOOP run differs from the uninterrupted one"
     );
+}
+
+/// The authors' safeARC through the whole loop: adaptive iterations (at least 6 of 8 per step)
+/// and one deterministic + stochastic actor candidates drawn from SAC's own policy.
+#[test]
+fn safeloop_runs_the_authors_adaptive_safe_arc() {
+    let tmp = tempfile::tempdir().unwrap();
+    let mut cfg = config("safeloop", 200);
+    cfg.planner.iterations = 8;
+    cfg.planner.actor_candidates = loop_rl::config::ActorCandidates::OneDeterministic;
+    cfg.safe.adaptive_iterations = true;
+    let rows = train_to_end(&cfg, tmp.path());
+    let it = rows[0]["plan_iterations"];
+    assert!((6.0..=8.0).contains(&it), "plan_iterations {it}");
+    assert!(rows[0]["eval_return"].is_finite());
 }

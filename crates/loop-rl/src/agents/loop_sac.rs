@@ -78,6 +78,9 @@ struct Stats {
     plan_safe: f64,
     #[serde(default)]
     plan_fallbacks: usize,
+    /// safeARC: summed iterations (fewer than planner.iterations with adaptive iterations).
+    #[serde(default)]
+    plan_iterations: usize,
 }
 
 /// What a checkpoint restores besides the networks.
@@ -316,7 +319,12 @@ impl Agent for LoopSacAgent {
             c.push("actor_divergence");
         }
         if self.mode == LoopMode::SafeLoop {
-            c.extend(["plan_cost", "plan_safe_candidates", "plan_unsafe_share"]);
+            c.extend([
+                "plan_cost",
+                "plan_safe_candidates",
+                "plan_unsafe_share",
+                "plan_iterations",
+            ]);
         }
         c
     }
@@ -354,6 +362,7 @@ impl Agent for LoopSacAgent {
         s.plan_cost += stats.planned_cost;
         s.plan_safe += stats.safe_candidates as f64;
         s.plan_fallbacks += stats.cost_fallback as usize;
+        s.plan_iterations += stats.iterations;
         if self.mode.plans_for_sac() {
             self.actor_mean()?;
             let d2: f32 = self
@@ -459,7 +468,8 @@ impl Agent for LoopSacAgent {
             if self.mode == LoopMode::SafeLoop {
                 row.set("plan_cost", s.plan_cost / n)
                     .set("plan_safe_candidates", s.plan_safe / n)
-                    .set("plan_unsafe_share", s.plan_fallbacks as f64 / n);
+                    .set("plan_unsafe_share", s.plan_fallbacks as f64 / n)
+                    .set("plan_iterations", s.plan_iterations as f64 / n);
             }
         }
         row

@@ -140,8 +140,12 @@ pub fn fit_command(data: &Path, out: &Path, config: &Config) -> Result<FitReport
         report.train_rows,
         report.holdout_rows
     );
+    let ended = match report.stopped_by.cap_key() {
+        None => "early stopping".to_string(),
+        Some(key) => format!("the cap {key} (before early stopping)"),
+    };
     println!(
-        "  {} epochs in {:.2} s ({:.3} s/epoch), last-epoch train NLL {:.4}",
+        "  {} epochs in {:.2} s ({:.3} s/epoch), last-epoch train NLL {:.4}; ended by {ended}",
         report.epochs,
         report.seconds,
         report.seconds / report.epochs.max(1) as f64,

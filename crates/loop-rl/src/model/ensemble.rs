@@ -191,11 +191,17 @@ pub(crate) fn validate(cfg: &ModelConfig, obs_dim: usize, act_dim: usize) -> Res
             cfg.holdout_ratio, cfg.max_holdout
         ));
     }
-    if cfg.patience == 0 || cfg.max_epochs == 0 || !(cfg.improvement >= 0.0) {
+    if cfg.patience == 0 || !(cfg.improvement >= 0.0) {
         return bad(format!(
-            "model.patience and model.max_epochs must be >= 1 and model.improvement >= 0, got {}, {} and {}",
-            cfg.patience, cfg.max_epochs, cfg.improvement
+            "model.patience must be >= 1 and model.improvement >= 0, got {} and {}",
+            cfg.patience, cfg.improvement
         ));
+    }
+    if cfg.max_epochs == 0 && cfg.max_updates == 0 && cfg.improvement == 0.0 {
+        return bad(
+            "model.improvement = 0 with no cap (model.max_epochs = 0, model.max_updates = 0) may never stop: set model.improvement > 0 (e.g. 0.01) or a cap"
+                .into(),
+        );
     }
     Ok(())
 }

@@ -16,7 +16,7 @@ pub mod trainer;
 
 pub use ensemble::{DynamicsModel, Members, Normaliser, PredictWorkspace};
 pub use planning::ModelDynamics;
-pub use trainer::{FitReport, Transitions};
+pub use trainer::{FitReport, FitStop, Transitions};
 
 use crate::error::Error;
 

@@ -117,6 +117,31 @@ pub struct FitReport {
     pub holdout_rows: usize,
     /// Wall-clock seconds of the call.
     pub seconds: f64,
+    /// What ended the call.
+    pub stopped_by: FitStop,
+}
+
+/// What ended a fit: the spec's early stopping ("till convergence", appendix C.1), or one of the
+/// optional caps (`model.max_epochs`, `model.max_updates`) before it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FitStop {
+    /// `model.patience` epochs without a gain above `model.improvement`.
+    EarlyStopping,
+    /// `model.max_epochs` epochs ran before early stopping.
+    EpochCap,
+    /// `model.max_updates` Adam steps were spent before early stopping.
+    UpdateBudget,
+}
+
+impl FitStop {
+    /// The config key of the cap that ended the fit, if one did.
+    pub fn cap_key(self) -> Option<&'static str> {
+        match self {
+            FitStop::EarlyStopping => None,
+            FitStop::EpochCap => Some("model.max_epochs"),
+            FitStop::UpdateBudget => Some("model.max_updates"),
+        }
+    }
 }
 
 impl FitReport {
@@ -239,7 +264,12 @@ impl DynamicsModel {
         let mut updates = 0usize;
         // `model.max_updates` (0: no budget) spent?
         let spent = |updates: usize| cfg.max_updates > 0 && updates >= cfg.max_updates;
-        for epoch in 1..=cfg.max_epochs {
+        // `model.max_epochs = 0`: no cap, early stopping alone ends the fit (the appendix).
+        let mut stopped_by = FitStop::EpochCap;
+        for epoch in 1.. {
+            if cfg.max_epochs > 0 && epoch > cfg.max_epochs {
+                break;
+            }
             for o in order.iter_mut() {
                 o.shuffle(rng);
             }
@@ -294,11 +324,13 @@ impl DynamicsModel {
             } else {
                 since += 1;
                 if since >= cfg.patience {
+                    stopped_by = FitStop::EarlyStopping;
                     break;
                 }
             }
             // The update budget is spent: the (possibly partial) epoch was measured above.
             if spent(updates) {
+                stopped_by = FitStop::UpdateBudget;
                 break;
             }
         }
@@ -331,7 +363,16 @@ impl DynamicsModel {
             train_rows: train.len(),
             holdout_rows: n_hold,
             seconds: start.elapsed().as_secs_f64(),
+            stopped_by,
         };
+        if let Some(key) = stopped_by.cap_key() {
+            tracing::warn!(
+                call = self.calls,
+                epochs = report.epochs,
+                updates = report.updates,
+                "model fit ended by its cap {key} before early stopping (the ensemble may not have converged)"
+            );
+        }
         tracing::info!(
             call = self.calls,
             epochs = report.epochs,

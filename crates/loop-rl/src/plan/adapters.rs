@@ -6,8 +6,11 @@ use super::{Actor, Value};
 use crate::config::TerminalQ;
 use crate::error::{Error, Result};
 use candle_core::{Layout, Storage, StorageRef};
+use loop_nn::actor::{LOG_STD_MAX, LOG_STD_MIN};
 use loop_nn::kernels::{Dims, linear_fwd};
 use loop_nn::{EnsembleMlp, InferenceWorkspace, TanhGaussian, TwinQ};
+use rand::RngCore;
+use rand_distr::{Distribution, StandardNormal};
 
 fn nn(e: loop_nn::Error) -> Error {
     Error::Input(format!("planner networks: {e}"))
@@ -105,7 +108,8 @@ pub struct ActorWorkspace {
     infer: InferenceWorkspace,
 }
 
-/// The actor's deterministic action `low + (tanh(mean) + 1)·(high − low)/2`.
+/// The actor's deterministic action `low + (tanh(mean) + 1)·(high − low)/2`, and samples of its
+/// tanh-Gaussian policy ([`Actor::sample`]).
 pub struct DeterministicActor<'a> {
     pub net: &'a TanhGaussian,
     pub low: &'a [f32],
@@ -113,16 +117,18 @@ pub struct DeterministicActor<'a> {
     pub ws: &'a mut ActorWorkspace,
 }
 
-impl Actor for DeterministicActor<'_> {
-    fn act(&mut self, obs: &[f32], rows: usize, out: &mut [f32]) -> Result<()> {
+impl DeterministicActor<'_> {
+    /// The network's raw outputs `[rows, 2A]` (mean, log-std) into `ws.out`, after checking
+    /// the shapes (`out_len`: the caller's `[rows, A]` buffer).
+    fn raw_outputs(&mut self, obs: &[f32], rows: usize, out_len: usize) -> Result<()> {
         let a = self.net.act_dim();
         let o = self.net.obs_dim();
-        if obs.len() != rows * o || out.len() != rows * a || self.low.len() != a {
+        if obs.len() != rows * o || out_len != rows * a || self.low.len() != a {
             return Err(Error::Input(format!(
                 "actor: obs {} (want {}), out {} (want {}), bounds {} (want {a})",
                 obs.len(),
                 rows * o,
-                out.len(),
+                out_len,
                 rows * a,
                 self.low.len()
             )));
@@ -133,9 +139,39 @@ impl Actor for DeterministicActor<'_> {
             .net()
             .infer(obs, rows, &mut ws.out[..rows * 2 * a], &mut ws.infer)
             .map_err(nn)?;
-        for (y, raw) in out.chunks_exact_mut(a).zip(ws.out.chunks_exact(2 * a)) {
+        Ok(())
+    }
+}
+
+impl Actor for DeterministicActor<'_> {
+    fn act(&mut self, obs: &[f32], rows: usize, out: &mut [f32]) -> Result<()> {
+        let a = self.net.act_dim();
+        self.raw_outputs(obs, rows, out.len())?;
+        for (y, raw) in out.chunks_exact_mut(a).zip(self.ws.out.chunks_exact(2 * a)) {
             for (((y, m), lo), hi) in y.iter_mut().zip(&raw[..a]).zip(self.low).zip(self.high) {
                 *y = 0.5 * (hi + lo) + 0.5 * (hi - lo) * m.tanh();
+            }
+        }
+        Ok(())
+    }
+
+    /// `low + (tanh(mean + std·z) + 1)·(high − low)/2`, z ~ N(0, 1), log-std clamped to
+    /// [LOG_STD_MIN, LOG_STD_MAX] as in [`TanhGaussian`]'s own sampling.
+    fn sample(
+        &mut self,
+        obs: &[f32],
+        rows: usize,
+        rng: &mut dyn RngCore,
+        out: &mut [f32],
+    ) -> Result<()> {
+        let a = self.net.act_dim();
+        self.raw_outputs(obs, rows, out.len())?;
+        for (y, raw) in out.chunks_exact_mut(a).zip(self.ws.out.chunks_exact(2 * a)) {
+            for j in 0..a {
+                let log_std = raw[a + j].clamp(LOG_STD_MIN, LOG_STD_MAX);
+                let z: f32 = StandardNormal.sample(&mut *rng);
+                let (lo, hi) = (self.low[j], self.high[j]);
+                y[j] = 0.5 * (hi + lo) + 0.5 * (hi - lo) * (raw[j] + log_std.exp() * z).tanh();
             }
         }
         Ok(())

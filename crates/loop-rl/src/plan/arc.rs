@@ -2,7 +2,7 @@
 //! bound-constrained variance, exp((R − max R)/η) weights and variance momentum.
 
 use super::{Actor, Dynamics, Planner};
-use crate::config::ActorNoise;
+use crate::config::{ActorCandidates, ActorNoise};
 use crate::error::{Error, Result};
 use rand::{Rng, RngCore};
 use rand_distr::{Distribution, StandardNormal};
@@ -135,15 +135,17 @@ impl ActorRollout {
         grow(&mut self.action, n * a);
     }
 
-    /// Writes `n` sequences `[n, H, A]` into `out`.
+    /// Writes `n` sequences `[n, H, A]` into `out`. With `ActorCandidates::OneDeterministic`
+    /// row 0 follows the deterministic actor and rows 1.. each sample the stochastic actor at
+    /// every step of their own rollout.
     #[allow(clippy::too_many_arguments)]
     pub(super) fn propose<D: Dynamics + ?Sized, A: Actor + ?Sized>(
         &mut self,
         s0: &[f32],
         n: usize,
         h: usize,
-        noise_std: f32,
-        noise_at: ActorNoise,
+        (noise_std, noise_at): (f32, ActorNoise),
+        candidates: ActorCandidates,
         (low, high): (&[f32], &[f32]),
         dynamics: &mut D,
         actor: &mut A,
@@ -161,7 +163,15 @@ impl ActorRollout {
             row.copy_from_slice(s0);
         }
         for t in 0..h {
-            actor.act(state, n, action)?;
+            match candidates {
+                ActorCandidates::Deterministic => actor.act(state, n, action)?,
+                ActorCandidates::OneDeterministic => {
+                    actor.act(&state[..o], 1, &mut action[..a])?;
+                    if n > 1 {
+                        actor.sample(&state[o..], n - 1, &mut *rng, &mut action[a..])?;
+                    }
+                }
+            }
             if noise_std > 0.0 && noise_at == ActorNoise::Rollout {
                 for (i, x) in action.iter_mut().enumerate() {
                     let z: f32 = StandardNormal.sample(&mut *rng);
@@ -244,6 +254,58 @@ mod tests {
         }
     }
 
+    /// Brake's mean, and a "sample" of +3 so the two can be told apart.
+    struct BrakeOrThree;
+
+    impl Actor for BrakeOrThree {
+        fn act(&mut self, obs: &[f32], rows: usize, out: &mut [f32]) -> Result<()> {
+            Brake.act(obs, rows, out)
+        }
+        fn sample(
+            &mut self,
+            _: &[f32],
+            _: usize,
+            _: &mut dyn RngCore,
+            out: &mut [f32],
+        ) -> Result<()> {
+            out.fill(3.0);
+            Ok(())
+        }
+    }
+
+    /// Issue 20 item 4: the authors' safeARC draws one actor candidate from the deterministic
+    /// actor and the rest from the stochastic one, each in its own rollout.
+    #[test]
+    fn one_deterministic_candidate_the_rest_sampled() {
+        let (n, h) = (5, 3);
+        let propose = |candidates| {
+            let mut out = vec![0f32; n * h];
+            ActorRollout::default()
+                .propose(
+                    &[1.0],
+                    n,
+                    h,
+                    (0.0, ActorNoise::Sequence),
+                    candidates,
+                    (&[-5.0], &[5.0]),
+                    &mut Integrator,
+                    &mut BrakeOrThree,
+                    &mut rand_pcg::Pcg64::seed_from_u64(0),
+                    &mut out,
+                )
+                .unwrap();
+            out
+        };
+        let mixed = propose(ActorCandidates::OneDeterministic);
+        // Row 0 brakes from s0 = 1: −1, then 0, 0; rows 1.. always take the sample.
+        assert_eq!(&mixed[..h], &[-1.0, 0.0, 0.0]);
+        assert!(mixed[h..].iter().all(|&a| a == 3.0), "{mixed:?}");
+        let det = propose(ActorCandidates::Deterministic);
+        for row in det.chunks_exact(h) {
+            assert_eq!(row, &[-1.0, 0.0, 0.0]);
+        }
+    }
+
     /// (mean of step 0, mean of step 1, var of step 1, correlation of steps 0 and 1).
     fn actor_moments(noise_at: ActorNoise) -> (f64, f64, f64, f64) {
         let (n, sigma) = (20_000, 0.2f32);
@@ -254,8 +316,8 @@ mod tests {
                 &[1.0],
                 n,
                 2,
-                sigma,
-                noise_at,
+                (sigma, noise_at),
+                ActorCandidates::Deterministic,
                 (&[-5.0], &[5.0]),
                 &mut Integrator,
                 &mut Brake,

@@ -83,10 +83,24 @@ pub trait Value {
     ) -> Result<()>;
 }
 
-/// The deterministic actor π(s) (tanh of the mean, scaled to the action bounds).
+/// The actor π: its deterministic action (tanh of the mean, scaled to the action bounds) and,
+/// where it has one, a sample of its stochastic policy.
 pub trait Actor {
     /// `obs` `[rows, obs_dim]` → `out` `[rows, act_dim]`.
     fn act(&mut self, obs: &[f32], rows: usize, out: &mut [f32]) -> Result<()>;
+
+    /// One sample of the stochastic policy per row, noise from `rng`; an actor without one (a
+    /// deterministic offline policy) returns [`Actor::act`]'s action.
+    fn sample(
+        &mut self,
+        obs: &[f32],
+        rows: usize,
+        rng: &mut dyn RngCore,
+        out: &mut [f32],
+    ) -> Result<()> {
+        let _ = rng;
+        self.act(obs, rows, out)
+    }
 }
 
 /// An [`Actor`] for planners that use none (CEM, MPPI): calling it is an error.
@@ -127,6 +141,8 @@ pub struct PlanStats {
     pub cost_fallback: bool,
     /// safeARC: the weighted mean of the candidates' worst-case in-horizon cost.
     pub planned_cost: f64,
+    /// Iterations run (`planner.iterations`, fewer when adaptive safeARC stopped early).
+    pub iterations: usize,
 }
 
 /// ARC, CEM or MPPI with its warm start and preallocated buffers.
@@ -158,6 +174,8 @@ pub struct Planner {
     stats: PlanStats,
     /// safeARC's constraint (Algorithm 4), when set.
     safe: Option<SafeConfig>,
+    /// `solution` holds this episode's previous plan (for `action_smoothing`).
+    has_previous: bool,
 }
 
 impl Planner {
@@ -186,8 +204,22 @@ impl Planner {
                 low[j], high[j]
             ));
         }
-        if cfg.horizon == 0 || cfg.population == 0 || cfg.particles == 0 || cfg.iterations == 0 {
-            return bad("horizon, population, particles and iterations must be at least 1".into());
+        if cfg.population == 0 || cfg.particles == 0 || cfg.iterations == 0 {
+            return bad("population, particles and iterations must be at least 1".into());
+        }
+        if cfg.horizon == 0 && (cfg.kind != PlannerKind::Arc || cfg.actor_fraction <= 0.0) {
+            return bad(format!(
+                "horizon 0 reduces ARC to its actor prior, so it needs planner.kind = arc with \
+                 planner.actor_fraction > 0 (got {:?}, actor_fraction {}): set a horizon of at \
+                 least 1",
+                cfg.kind, cfg.actor_fraction
+            ));
+        }
+        if !(0.0..1.0).contains(&cfg.action_smoothing) {
+            return bad(format!(
+                "action_smoothing must lie in [0, 1), got {}",
+                cfg.action_smoothing
+            ));
         }
         if cfg.temperature.is_nan() || cfg.temperature <= 0.0 {
             return bad(format!("temperature must be > 0, got {}", cfg.temperature));
@@ -238,7 +270,9 @@ impl Planner {
             actor_ws: arc::ActorRollout::default(),
             stats: PlanStats::default(),
             safe: None,
+            has_previous: false,
         };
+        p.scorer.set_pessimism(cfg.pessimism);
         p.reset();
         Ok(p)
     }
@@ -255,6 +289,7 @@ impl Planner {
 
     /// Starts an episode: the solution is reset to zero (the midpoint of the bounds).
     pub fn reset(&mut self) {
+        self.has_previous = false;
         let a = self.act_dim;
         for (i, v) in self.solution.iter_mut().enumerate() {
             *v = 0.5 * (self.low[i % a] + self.high[i % a]);
@@ -316,6 +351,7 @@ impl Planner {
         self.scorer.set_cost(safe.as_ref().map(|s| CostRollout {
             scale: s.cost_scale as f32,
             discounted: s.discount_cost,
+            include_current: s.cost_includes_current_state,
         }));
         self.safe = safe;
         Ok(())
@@ -371,6 +407,17 @@ impl Planner {
         if k == 0 {
             return Err(Error::Input("planner: the model has no members".into()));
         }
+        if self.cfg.horizon == 0 {
+            // Appendix B.3: H = 0 is the prior itself, SAC's deployment rule (a sample of the
+            // policy in training, its mean in evaluation).
+            if explore && self.train_rule() == TrainAction::Sample {
+                actor.sample(obs, 1, &mut rng, &mut self.action)?;
+            } else {
+                actor.act(obs, 1, &mut self.action)?;
+            }
+            self.stats = PlanStats::default();
+            return Ok(&self.action);
+        }
         self.reserve(k);
         self.warm_start();
         if self.n_actor > 0 {
@@ -378,21 +425,24 @@ impl Planner {
                 obs,
                 self.n_actor,
                 self.cfg.horizon,
-                self.cfg.actor_noise_std as f32,
-                self.cfg.actor_noise,
+                (self.cfg.actor_noise_std as f32, self.cfg.actor_noise),
+                self.cfg.actor_candidates,
                 (&self.low, &self.high),
                 dynamics,
                 actor,
                 &mut rng,
                 &mut self.cand[..self.n_actor * self.cfg.horizon * self.act_dim],
             )?;
+            self.smooth_candidates(0..self.n_actor);
         }
-        for _ in 0..self.cfg.iterations {
+        let adaptive = self.safe.as_ref().is_some_and(|s| s.adaptive_iterations);
+        for iteration in 1..=self.cfg.iterations {
             match self.cfg.kind {
                 PlannerKind::Arc => arc::sample(self, &mut rng),
                 PlannerKind::Cem => arc::sample(self, &mut rng),
                 PlannerKind::Mppi => mppi::sample(self, &mut rng),
             }
+            self.smooth_candidates(self.n_actor..self.n_cand);
             self.scorer.score(
                 obs,
                 &self.cand,
@@ -412,9 +462,60 @@ impl Planner {
                 PlannerKind::Cem => cem::update(self),
                 PlannerKind::Mppi => mppi::update(self),
             }
+            self.stats.iterations = iteration;
+            if adaptive && self.adaptive_stop(iteration) {
+                break;
+            }
         }
         self.finish(explore, &mut rng);
         Ok(&self.action)
+    }
+
+    /// The rule for the executed action in training: safeARC's own (`safe.train_action`) when
+    /// the constraint is on, else `planner.train_action`.
+    fn train_rule(&self) -> TrainAction {
+        match &self.safe {
+            Some(s) => s.train_action,
+            None => self.cfg.train_action,
+        }
+    }
+
+    /// The authors' adaptive safeARC after iteration `i` (1-based): at i = 5, 11, 17, … the
+    /// variance restarts at 1.5^((i+1)/6) × its initial value; from i = 6 on the iterations stop
+    /// once at least `min_safe` candidates are safe (and after 26, their hard limit).
+    fn adaptive_stop(&mut self, i: usize) -> bool {
+        if (i + 1).is_multiple_of(6) {
+            let factor = 1.5f32.powi(((i + 1) / 6) as i32);
+            for (v, v0) in self.var.iter_mut().zip(&self.init_var) {
+                *v = v0 * factor;
+            }
+        }
+        let min_safe = self.safe.as_ref().map_or(usize::MAX, |s| s.min_safe);
+        (i > 5 && self.stats.safe_candidates >= min_safe) || i > 25
+    }
+
+    /// `action_smoothing` β: every candidate's action t becomes (1 − β)·a_t + β·p_s, p the
+    /// previous step's plan (not shifted) at slot s = t for t < H − 1 and s = H − 2 for the last,
+    /// as the authors' offline ARC does; not at an episode's first step nor with H = 1. A convex
+    /// combination of in-bound actions, so the candidates stay in the bounds.
+    /// Applied once to the candidates `rows` as they are drawn (the actor's before the first
+    /// iteration, the Gaussian ones in each).
+    fn smooth_candidates(&mut self, rows: std::ops::Range<usize>) {
+        let beta = self.cfg.action_smoothing as f32;
+        let (h, a) = (self.cfg.horizon, self.act_dim);
+        if beta == 0.0 || !self.has_previous || h < 2 || rows.is_empty() {
+            return;
+        }
+        let cand = &mut self.cand[rows.start * h * a..rows.end * h * a];
+        for row in cand.chunks_exact_mut(h * a) {
+            for t in 0..h {
+                let s = t.min(h - 2);
+                for j in 0..a {
+                    let x = &mut row[t * a + j];
+                    *x = (1.0 - beta) * *x + beta * self.solution[s * a + j];
+                }
+            }
+        }
     }
 
     /// Step 1: shift the previous solution one step into the mean; the variance restarts.
@@ -436,7 +537,7 @@ impl Planner {
         let a = self.act_dim;
         let ha = self.cfg.horizon * a;
         let sample = explore
-            && self.cfg.train_action == TrainAction::Sample
+            && self.train_rule() == TrainAction::Sample
             && self.cfg.kind != PlannerKind::Cem;
         if sample {
             let u: f64 = rng.random();
@@ -455,6 +556,7 @@ impl Planner {
             self.solution.copy_from_slice(&self.mean);
         }
         self.action.copy_from_slice(&self.solution[..a]);
+        self.has_previous = true;
     }
 
     /// Normalised weights exp((R − max R)/η) of the current scores into `self.weight`, and the

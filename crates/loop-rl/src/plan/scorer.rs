@@ -6,29 +6,34 @@
 //! `R += alive · γ^{t−1} · r̂(s_t, a_t)`, then rows whose predicted `s_{t+1}` is terminal stop
 //! (`alive = false`). Finally `R += alive · γ^{H−1} · Q(s_H, a_H)`. The score of a candidate is
 //! the mean of R over members × particles, minus `β_pess` × the variance across members of the
-//! per-member mean return.
+//! per-member mean return (`Pessimism::MemberVariance`), or the mean over members of each
+//! member's particle mean minus `β_pess` × its particle standard deviation
+//! (`Pessimism::ParticleStd`, the authors' statistic).
 //!
 //! Without a terminal value ([`Scorer::set_terminal_value`] false: PETS-style MPC) the rollout
 //! runs all H transitions and scores `Σ_{t=1}^{H} γ^{t−1} r̂(s_t, a_t)`.
 //!
 //! With a cost ([`Scorer::set_cost`], safeARC, Algorithm 4) every row also sums
-//! `scale · γ^{t−1} · c(s_{t+1})` of the task's cost on the predicted states while it is alive
-//! (`scale · c(s_{t+1})` undiscounted), and [`Scorer::worst_cost`] gives each candidate's worst
-//! case over members × particles.
+//! `scale · Σ_{t=1}^{H} γ^{t−1} ĉ(s_t)` of the task's cost from the current state s_1 = s0 over
+//! the predicted states while it is alive (Algorithm 4; undiscounted without `discounted`;
+//! without `include_current`, `scale · Σ_{t=1}^{H−1} γ^{t−1} c(s_{t+1})`, the predicted states
+//! only), and [`Scorer::worst_cost`] gives each candidate's worst case over members × particles.
 
 use super::{Dynamics, Value};
-use crate::config::TerminalQ;
+use crate::config::{Pessimism, TerminalQ};
 use crate::error::{Error, Result};
 use loop_envs::TaskFns;
 use rand::RngCore;
 
-/// How [`Scorer`] sums a candidate's cost: `scale` × the task's cost of each predicted state,
-/// times γ^{t−1} like the rewards when `discounted` (Algorithm 4), plainly otherwise (the
-/// authors' code).
+/// How [`Scorer`] sums a candidate's cost: `scale` × the task's cost of each state, times
+/// γ^{t−1} when `discounted` (Algorithm 4), plainly otherwise (the authors' code); from the
+/// current state on when `include_current` (Algorithm 4 and the authors' code), else from the
+/// first predicted state.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CostRollout {
     pub scale: f32,
     pub discounted: bool,
+    pub include_current: bool,
 }
 
 /// Buffers of the scorer; they grow to the largest `[K, C·P]` once and are then reused.
@@ -42,6 +47,8 @@ pub struct Scorer {
     no_terminal_value: bool,
     /// How the task's cost on predicted states is summed; `None`: costs are not rolled out.
     cost: Option<CostRollout>,
+    /// The statistic `beta_pess` multiplies.
+    pessimism: Option<Pessimism>,
     /// Per row: the summed cost, and the cost of one step.
     cost_sum: Vec<f32>,
     cost_step: Vec<f32>,
@@ -77,6 +84,11 @@ impl Scorer {
     /// only.
     pub fn set_cost(&mut self, cost: Option<CostRollout>) {
         self.cost = cost;
+    }
+
+    /// The statistic that `beta_pess` multiplies (default: the variance across members).
+    pub fn set_pessimism(&mut self, pessimism: Pessimism) {
+        self.pessimism = Some(pessimism);
     }
 
     /// Each candidate's worst-case summed cost over members × particles, from the last
@@ -153,7 +165,23 @@ impl Scorer {
             Some(_) => (&mut self.cost_sum[..rows], &mut self.cost_step[..rows]),
             None => (&mut self.cost_sum[..0], &mut self.cost_step[..0]),
         };
-        cost_sum.fill(0.0);
+        // The discount of the first predicted state's cost: γ after the current state's.
+        let mut cost_shift = 1.0f32;
+        match cost {
+            Some(CostRollout {
+                scale,
+                discounted,
+                include_current: true,
+            }) => {
+                let mut c0 = [0f32; 1];
+                task.cost(s0, &mut c0);
+                cost_sum.fill(scale * c0[0]);
+                if discounted {
+                    cost_shift = gamma;
+                }
+            }
+            _ => cost_sum.fill(0.0),
+        }
         ret.fill(0.0);
         alive.fill(true);
         // The first step: every particle of a candidate has the same input (s0, a_1).
@@ -194,10 +222,17 @@ impl Scorer {
                     *r += disc * rw;
                 }
             }
-            if let Some(CostRollout { scale, discounted }) = cost {
+            if let Some(CostRollout {
+                scale, discounted, ..
+            }) = cost
+            {
                 // The cost of the state reached counts, even if that state is terminal.
                 task.cost(next, cost_step);
-                let w = if discounted { disc * scale } else { scale };
+                let w = if discounted {
+                    disc * cost_shift * scale
+                } else {
+                    scale
+                };
                 for ((c, &cs), &al) in cost_sum.iter_mut().zip(cost_step.iter()).zip(alive.iter()) {
                     if al {
                         *c += w * cs;
@@ -220,7 +255,14 @@ impl Scorer {
                 }
             }
         }
-        reduce(ret, k, candidates, p, beta_pess, &mut out[..candidates]);
+        let pessimism = self.pessimism.unwrap_or(Pessimism::MemberVariance);
+        reduce(
+            ret,
+            (k, candidates, p),
+            beta_pess,
+            pessimism,
+            &mut out[..candidates],
+        );
         if cost.is_some() {
             let worst = &mut self.worst[..candidates];
             for (c, w) in worst.iter_mut().enumerate() {
@@ -259,24 +301,71 @@ fn fill_actions(
     }
 }
 
-/// Score of each candidate: mean over members × particles of `ret` `[K, C, P]`, minus
-/// `β_pess` × the (population) variance across members of the per-member mean.
-fn reduce(ret: &[f32], k: usize, candidates: usize, p: usize, beta_pess: f32, out: &mut [f64]) {
+/// Score of each candidate from `ret` `[K, C, P]`. `MemberVariance`: the mean over members ×
+/// particles minus `β_pess` × the (population) variance across members of the per-member mean.
+/// `ParticleStd`: the mean over members of (the member's particle mean − `β_pess` × its
+/// (population) particle standard deviation). With `β_pess = 0` both are the plain mean.
+fn reduce(
+    ret: &[f32],
+    (k, candidates, p): (usize, usize, usize),
+    beta_pess: f32,
+    pessimism: Pessimism,
+    out: &mut [f64],
+) {
     let per = candidates * p;
-    let member_mean = |m: usize, c: usize| -> f64 {
-        let row = &ret[m * per + c * p..m * per + (c + 1) * p];
-        row.iter().map(|&v| v as f64).sum::<f64>() / p as f64
-    };
+    let row = |m: usize, c: usize| &ret[m * per + c * p..m * per + (c + 1) * p];
+    let member_mean =
+        |m: usize, c: usize| -> f64 { row(m, c).iter().map(|&v| v as f64).sum::<f64>() / p as f64 };
+    let beta = beta_pess as f64;
     for (c, o) in out.iter_mut().enumerate() {
-        let mean = (0..k).map(|m| member_mean(m, c)).sum::<f64>() / k as f64;
-        let var = if beta_pess != 0.0 {
-            (0..k)
-                .map(|m| (member_mean(m, c) - mean).powi(2))
-                .sum::<f64>()
-                / k as f64
-        } else {
-            0.0
+        *o = match pessimism {
+            _ if beta_pess == 0.0 => (0..k).map(|m| member_mean(m, c)).sum::<f64>() / k as f64,
+            Pessimism::MemberVariance => {
+                let mean = (0..k).map(|m| member_mean(m, c)).sum::<f64>() / k as f64;
+                let var = (0..k)
+                    .map(|m| (member_mean(m, c) - mean).powi(2))
+                    .sum::<f64>()
+                    / k as f64;
+                mean - beta * var
+            }
+            Pessimism::ParticleStd => {
+                (0..k)
+                    .map(|m| {
+                        let mean = member_mean(m, c);
+                        let var = row(m, c)
+                            .iter()
+                            .map(|&v| (v as f64 - mean).powi(2))
+                            .sum::<f64>()
+                            / p as f64;
+                        mean - beta * var.sqrt()
+                    })
+                    .sum::<f64>()
+                    / k as f64
+            }
         };
-        *o = mean - beta_pess as f64 * var;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Issue 20 item 12: the two pessimism statistics on returns `[K = 2, C = 1, P = 2]`:
+    /// member 0 has particles (1, 3), member 1 (5, 5). Member means 2 and 5, overall mean 3.5.
+    #[test]
+    fn pessimism_statistics_by_hand() {
+        let ret = [1.0f32, 3.0, 5.0, 5.0];
+        let score = |beta: f32, pessimism| {
+            let mut out = [0.0f64];
+            reduce(&ret, (2, 1, 2), beta, pessimism, &mut out);
+            out[0]
+        };
+        for pessimism in [Pessimism::MemberVariance, Pessimism::ParticleStd] {
+            assert_eq!(score(0.0, pessimism), 3.5, "{pessimism:?}: no penalty");
+        }
+        // Variance across members of (2, 5): 2.25, so 3.5 − 2·2.25.
+        assert_eq!(score(2.0, Pessimism::MemberVariance), -1.0);
+        // Particle std of member 0 is 1, of member 1 is 0: mean of (2 − 2·1, 5 − 0) = 2.5.
+        assert_eq!(score(2.0, Pessimism::ParticleStd), 2.5);
     }
 }

@@ -1,5 +1,5 @@
-//! `loop-rl offline sweep`: ARC-offline's hyperparameter grid (appendix C.3: h, 1/η, β_pess, σ)
-//! on one trained LOOP-CRR or LOOP-PLAS run. The learner and the ensemble stay fixed; each grid
+//! `loop-rl offline sweep`: ARC-offline's hyperparameter grid (appendix C.3: h, 1/η, β_pess, σ,
+//! and the authors' action smoothing β) on one trained LOOP-CRR or LOOP-PLAS run. The learner and the ensemble stay fixed; each grid
 //! point re-plans a few validation episodes, whose seeds differ from the run's evaluation seeds.
 //! Rows are appended to `sweep.csv` as they finish, so a stopped sweep loses nothing and the next
 //! call skips the points already there. At the end the best point is evaluated again on the run's
@@ -19,7 +19,9 @@ use crate::data::{ReferenceScores, normalised_score};
 use crate::error::{Error, IoContext, Result};
 use crate::seeding::Seeds;
 
-/// The grid; the defaults are appendix C.3's.
+/// The grid. The defaults are appendix C.3's h, 1/η and β_pess with the authors' σ values
+/// (their grid, `train_loop_offline.py`: appendix C.3's σ ∈ {0.01, 0.05, 0.1} cannot give
+/// Table 4's σ = 0.4), and no smoothing (the authors' grid also had β ∈ {0, 0.2}: 864 points).
 #[derive(Debug, Clone, PartialEq)]
 pub struct SweepGrid {
     pub horizon: Vec<usize>,
@@ -27,6 +29,8 @@ pub struct SweepGrid {
     pub inv_eta: Vec<f64>,
     pub beta_pess: Vec<f64>,
     pub sigma: Vec<f64>,
+    /// `planner.action_smoothing` β.
+    pub smoothing: Vec<f64>,
 }
 
 impl Default for SweepGrid {
@@ -35,7 +39,8 @@ impl Default for SweepGrid {
             horizon: vec![2, 4, 10],
             inv_eta: vec![0.01, 0.03, 0.1, 1.0, 3.0, 10.0],
             beta_pess: vec![0.0, 0.5, 1.0, 5.0],
-            sigma: vec![0.01, 0.05, 0.1],
+            sigma: vec![0.01, 0.05, 0.1, 0.2, 0.4, 0.8],
+            smoothing: vec![0.0],
         }
     }
 }
@@ -48,12 +53,15 @@ impl SweepGrid {
             for &inv_eta in &self.inv_eta {
                 for &beta_pess in &self.beta_pess {
                     for &sigma in &self.sigma {
-                        out.push(SweepSetting {
-                            horizon,
-                            inv_eta,
-                            beta_pess,
-                            sigma,
-                        });
+                        for &smoothing in &self.smoothing {
+                            out.push(SweepSetting {
+                                horizon,
+                                inv_eta,
+                                beta_pess,
+                                sigma,
+                                smoothing,
+                            });
+                        }
                     }
                 }
             }
@@ -67,6 +75,7 @@ impl SweepGrid {
             || self.inv_eta.is_empty()
             || self.beta_pess.is_empty()
             || self.sigma.is_empty()
+            || self.smoothing.is_empty()
         {
             return bad("every grid axis needs at least one value");
         }
@@ -84,6 +93,9 @@ impl SweepGrid {
         {
             return bad("β_pess and σ values must be non-negative");
         }
+        if self.smoothing.iter().any(|v| !(0.0..1.0).contains(v)) {
+            return bad("smoothing values must lie in [0, 1)");
+        }
         Ok(())
     }
 }
@@ -95,6 +107,7 @@ pub struct SweepSetting {
     pub inv_eta: f64,
     pub beta_pess: f64,
     pub sigma: f64,
+    pub smoothing: f64,
 }
 
 impl SweepSetting {
@@ -107,25 +120,33 @@ impl SweepSetting {
         p.temperature = 1.0 / self.inv_eta;
         p.beta_pess = self.beta_pess;
         p.actor_noise_std = self.sigma;
+        p.action_smoothing = self.smoothing;
         p
     }
 
     /// The `--set` flags that select it.
     pub fn flags(&self) -> String {
         format!(
-            "--set planner.horizon={} --set planner.temperature={} --set planner.beta_pess={} --set planner.actor_noise_std={}",
+            "--set planner.horizon={} --set planner.temperature={} --set planner.beta_pess={} --set planner.actor_noise_std={} --set planner.action_smoothing={}",
             self.horizon,
             1.0 / self.inv_eta,
             self.beta_pess,
-            self.sigma
+            self.sigma,
+            self.smoothing
         )
     }
 
+    /// The first four CSV columns.
     fn key(&self) -> String {
         format!(
             "{},{},{},{}",
             self.horizon, self.inv_eta, self.beta_pess, self.sigma
         )
+    }
+
+    /// What identifies a point among the rows already done.
+    fn done_key(&self) -> String {
+        format!("{},{}", self.key(), self.smoothing)
     }
 }
 
@@ -153,8 +174,10 @@ pub struct SweepSummary {
     pub markdown: Option<PathBuf>,
 }
 
+/// `smoothing` is last so that a `sweep.csv` written before it existed (its rows: smoothing 0)
+/// still reads; such a file is rewritten with this header before new rows are appended.
 const HEADER: &str =
-    "horizon,inv_eta,beta_pess,sigma,episodes,return_mean,return_std,score,plan_ms";
+    "horizon,inv_eta,beta_pess,sigma,episodes,return_mean,return_std,score,plan_ms,smoothing";
 
 fn read_rows(path: &Path) -> Result<Vec<SweepRow>> {
     if !path.exists() {
@@ -179,6 +202,7 @@ fn read_rows(path: &Path) -> Result<Vec<SweepRow>> {
                 inv_eta: parse(1)?,
                 beta_pess: parse(2)?,
                 sigma: parse(3)?,
+                smoothing: if f.len() > 9 { parse(9)? } else { 0.0 },
             },
             episodes: parse(4)? as usize,
             mean_return: parse(5)?,
@@ -188,6 +212,20 @@ fn read_rows(path: &Path) -> Result<Vec<SweepRow>> {
         });
     }
     Ok(rows)
+}
+
+/// One `sweep.csv` line (with its newline) in [`HEADER`]'s columns.
+fn csv_line(row: &SweepRow) -> String {
+    format!(
+        "{},{},{:.4},{:.4},{},{:.3},{}\n",
+        row.setting.key(),
+        row.episodes,
+        row.mean_return,
+        row.std_return,
+        row.score.map(|s| format!("{s:.4}")).unwrap_or_default(),
+        row.plan_ms,
+        row.setting.smoothing
+    )
 }
 
 /// Runs the sweep of `grid` on the latest checkpoint of `run`, `episodes` validation episodes per
@@ -226,6 +264,19 @@ pub fn offline_sweep(
     std::fs::create_dir_all(&out).at(&out)?;
     let csv = out.join("sweep.csv");
     let mut rows = read_rows(&csv)?;
+    let old_header = std::fs::read_to_string(&csv)
+        .ok()
+        .and_then(|t| t.lines().next().map(|h| h != HEADER));
+    if old_header == Some(true) {
+        // A file from before the smoothing column: the same rows under the current header.
+        let mut text = format!("{HEADER}\n");
+        for r in &rows {
+            text.push_str(&csv_line(r));
+        }
+        let tmp = out.join("sweep.csv.tmp");
+        std::fs::write(&tmp, text).at(&tmp)?;
+        std::fs::rename(&tmp, &csv).at(&csv)?;
+    }
     let new_file = !csv.exists();
     let mut file = std::fs::OpenOptions::new()
         .create(true)
@@ -251,10 +302,11 @@ pub fn offline_sweep(
             .map(|s| format!(" (score {s:.1})"))
             .unwrap_or_default()
     );
-    let done: std::collections::HashSet<String> = rows.iter().map(|r| r.setting.key()).collect();
+    let done: std::collections::HashSet<String> =
+        rows.iter().map(|r| r.setting.done_key()).collect();
     let mut interrupted = false;
     for (i, p) in points.iter().enumerate() {
-        if done.contains(&p.key()) {
+        if done.contains(&p.done_key()) {
             continue;
         }
         if stop.load(Ordering::SeqCst) {
@@ -274,26 +326,17 @@ pub fn offline_sweep(
             score: score(r.mean_return()),
             plan_ms,
         };
-        writeln!(
-            file,
-            "{},{},{:.4},{:.4},{},{:.3}",
-            p.key(),
-            episodes,
-            row.mean_return,
-            row.std_return,
-            row.score.map(|s| format!("{s:.4}")).unwrap_or_default(),
-            row.plan_ms
-        )
-        .at(&csv)?;
+        write!(file, "{}", csv_line(&row)).at(&csv)?;
         file.flush().at(&csv)?;
         println!(
-            "[{}/{}] h {} 1/η {} β_pess {} σ {}: {:.1} ± {:.1}",
+            "[{}/{}] h {} 1/η {} β_pess {} σ {} smoothing {}: {:.1} ± {:.1}",
             i + 1,
             points.len(),
             p.horizon,
             p.inv_eta,
             p.beta_pess,
             p.sigma,
+            p.smoothing,
             row.mean_return,
             row.std_return
         );
@@ -358,11 +401,12 @@ fn markdown(
     if let Some((best, loop_r, base_r)) = s.best_held_out {
         let _ = writeln!(
             t,
-            "Best setting h {}, 1/η {}, β_pess {}, σ {} (`{}`). On the run's {} evaluation episodes: LOOP {:.1} (score {}), base {:.1} (score {}).\n",
+            "Best setting h {}, 1/η {}, β_pess {}, σ {}, smoothing {} (`{}`). On the run's {} evaluation episodes: LOOP {:.1} (score {}), base {:.1} (score {}).\n",
             best.horizon,
             best.inv_eta,
             best.beta_pess,
             best.sigma,
+            best.smoothing,
             best.flags(),
             config.run.eval_episodes,
             loop_r,
@@ -378,7 +422,7 @@ fn markdown(
         score(s.base_return)
     );
     t.push_str(
-        "| h | 1/η | β_pess | σ | return | score | plan ms |\n|---|---|---|---|---|---|---|\n",
+        "| h | 1/η | β_pess | σ | smoothing | return | score | plan ms |\n|---|---|---|---|---|---|---|---|\n",
     );
     let mut rows: Vec<&SweepRow> = s
         .rows
@@ -389,11 +433,12 @@ fn markdown(
     for r in rows {
         let _ = writeln!(
             t,
-            "| {} | {} | {} | {} | {:.1} ± {:.1} | {} | {:.1} |",
+            "| {} | {} | {} | {} | {} | {:.1} ± {:.1} | {} | {:.1} |",
             r.setting.horizon,
             r.setting.inv_eta,
             r.setting.beta_pess,
             r.setting.sigma,
+            r.setting.smoothing,
             r.mean_return,
             r.std_return,
             r.score
@@ -403,4 +448,35 @@ fn markdown(
         );
     }
     t
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::{ConfigBuilder, table4_presets};
+
+    /// Issue 20 item 9: every Table 4 setting (and the generic `arc-offline`) is a point of the
+    /// default grid, which appendix C.3's σ ∈ {0.01, 0.05, 0.1} was not (Table 4 has σ 0.4).
+    #[test]
+    fn the_default_grid_covers_table_4() {
+        let points = SweepGrid::default().points();
+        assert_eq!(points.len(), 3 * 6 * 4 * 6);
+        for (name, _, toml) in table4_presets() {
+            let c = ConfigBuilder::new()
+                .toml_str(&toml)
+                .unwrap()
+                .build()
+                .unwrap();
+            let p = &c.planner;
+            let hit = points.iter().any(|s| {
+                let planned = s.apply(&c);
+                planned.horizon == p.horizon
+                    && (planned.temperature - p.temperature).abs() <= 1e-12 * p.temperature
+                    && planned.beta_pess == p.beta_pess
+                    && planned.actor_noise_std == p.actor_noise_std
+                    && planned.action_smoothing == 0.0
+            });
+            assert!(hit, "{name}: {p:?} is not in the default grid");
+        }
+    }
 }
