@@ -73,6 +73,30 @@ pub enum Error {
     },
     #[error("invalid configuration: {0}")]
     Config(String),
+    /// A checkpoint file that cannot be read (missing, truncated, not safetensors).
+    #[error("checkpoint {file}: cannot read it ({reason})")]
+    Unreadable { file: String, reason: String },
+    /// A checkpoint file that cannot be written (a missing directory, a full disk).
+    #[error("checkpoint {file}: cannot write it ({reason})")]
+    Unwritable { file: String, reason: String },
+}
+
+impl Error {
+    /// `e`, an error reading (`write` false) or writing `file`, as an error that names the file,
+    /// in one line.
+    pub fn at_file(file: &std::path::Path, write: bool, e: impl std::fmt::Display) -> Self {
+        let file = file.display().to_string();
+        let reason = e
+            .to_string()
+            .split_whitespace()
+            .collect::<Vec<_>>()
+            .join(" ");
+        if write {
+            Self::Unwritable { file, reason }
+        } else {
+            Self::Unreadable { file, reason }
+        }
+    }
 }
 
 /// Result of this crate.

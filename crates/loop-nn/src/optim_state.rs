@@ -33,8 +33,8 @@ impl Adam {
             map.insert(format!("m.{i}"), m);
             map.insert(format!("v.{i}"), v);
         }
-        candle_core::safetensors::save(&map, path.as_ref())?;
-        Ok(())
+        let path = path.as_ref();
+        candle_core::safetensors::save(&map, path).map_err(|e| Error::at_file(path, true, e))
     }
 
     /// Restores what [`Adam::save`] wrote for an optimiser over the same variables; on a mismatch
@@ -42,7 +42,8 @@ impl Adam {
     pub fn load(&mut self, path: impl AsRef<Path>) -> Result<()> {
         let path = path.as_ref();
         let file = path.display().to_string();
-        let map = candle_core::safetensors::load(path, &Device::Cpu)?;
+        let map = candle_core::safetensors::load(path, &Device::Cpu)
+            .map_err(|e| Error::at_file(path, false, e))?;
         let names = || {
             let mut k: Vec<&String> = map.keys().collect();
             k.sort();

@@ -91,8 +91,8 @@ impl Params {
             .iter()
             .map(|(n, v)| (n.clone(), v.as_detached_tensor()))
             .collect();
-        candle_core::safetensors::save(&map, path.as_ref())?;
-        Ok(())
+        let path = path.as_ref();
+        candle_core::safetensors::save(&map, path).map_err(|e| Error::at_file(path, true, e))
     }
 
     /// Reads a safetensors file into these parameters. Every parameter must be present with the
@@ -106,7 +106,8 @@ impl Params {
             .first()
             .map(|(_, v)| v.device().clone())
             .unwrap_or(Device::Cpu);
-        let map = candle_core::safetensors::load(path, &device)?;
+        let map = candle_core::safetensors::load(path, &device)
+            .map_err(|e| Error::at_file(path, false, e))?;
         self.load_map(&file, &map)
     }
 

@@ -168,3 +168,55 @@ fn copy_from_copies_values_and_checks_shapes() {
     .unwrap();
     assert!(c.params().copy_from(&a.params()).is_err());
 }
+
+#[test]
+fn unreadable_and_unwritable_files_are_named() {
+    let dev = Device::Cpu;
+    let mut rng = init_rng(4);
+    let mlp = Mlp::new(
+        &[3, 8, 2],
+        Activation::Relu,
+        Activation::Identity,
+        &dev,
+        &mut rng,
+    )
+    .unwrap();
+    let params = mlp.params();
+    let mut adam = loop_nn::Adam::plain(params.vars(), loop_nn::AdamConfig::default()).unwrap();
+    // A missing file (it used to be "network: No such file or directory").
+    let missing = tmp("missing.safetensors");
+    for e in [
+        params.load(&missing).unwrap_err().to_string(),
+        adam.load(&missing).unwrap_err().to_string(),
+    ] {
+        assert!(
+            e.contains(&format!("checkpoint {}: cannot read it", missing.display()))
+                && e.contains("No such file"),
+            "{e}"
+        );
+    }
+    // A truncated one (it used to be "incomplete metadata, file not fully covered").
+    let path = tmp("truncated.safetensors");
+    params.save(&path).unwrap();
+    let bytes = std::fs::read(&path).unwrap();
+    for cut in [0, 5, 9, bytes.len() / 2, bytes.len() - 1] {
+        std::fs::write(&path, &bytes[..cut]).unwrap();
+        let e = params.load(&path).unwrap_err().to_string();
+        assert!(
+            e.contains(&path.display().to_string()) && !e.contains('\n'),
+            "cut {cut}: {e}"
+        );
+    }
+    // Writing into a directory that does not exist names the file.
+    let nowhere = tmp("no-such-dir").join("w.safetensors");
+    let e = params.save(&nowhere).unwrap_err().to_string();
+    assert!(
+        e.contains(&format!(
+            "checkpoint {}: cannot write it",
+            nowhere.display()
+        )),
+        "{e}"
+    );
+    let e = adam.save(&nowhere).unwrap_err().to_string();
+    assert!(e.contains("cannot write it"), "{e}");
+}
