@@ -11,6 +11,11 @@ OUT_DIR gets:
   bad_missing.hdf5   no `actions`
   bad_lengths.hdf5   `rewards` one row short
   bad_nan.hdf5       a NaN in `observations` row 3
+  d4rl_compressed.npz  d4rl.npz as numpy's savez_compressed writes it (deflated members)
+  bad_flag_<v>.hdf5/.npz  float32 `terminals` holding <v> (nan, 0.5, 7) in row 4; <v> = byte:
+                     bool `terminals` whose row 4 is the byte 7 (a view of uint8 as bool)
+  bad_lzf.hdf5       `terminals` compressed with h5py's lzf filter, which libhdf5 lacks
+  bad_fill.hdf5      a 3 kB file whose arrays claim 2e9 rows of unwritten fill values
   expected.npz       what D4RL's qlearning_dataset returns for d4rl.hdf5 and d4rl_legacy.hdf5,
                      computed here by the rules of d4rl.qlearning_dataset (terminate_on_end=False)
   expected.json      per-file facts: rows, episodes, episode returns, Minari's task id
@@ -143,6 +148,37 @@ write_h5(os.path.join(OUT, "bad_lengths.hdf5"), short)
 nan = {k: v.copy() for k, v in main.items()}
 nan["observations"][3, 1] = np.nan
 write_h5(os.path.join(OUT, "bad_nan.hdf5"), nan)
+
+np.savez_compressed(
+    os.path.join(OUT, "d4rl_compressed.npz"),
+    observations=main["observations"],
+    actions=main["actions"],
+    rewards=main["rewards"].astype(np.float64),
+    terminals=main["terminals"],
+    timeouts=main["timeouts"],
+)
+for label, value in [("nan", np.nan), ("0.5", 0.5), ("7", 7.0)]:
+    flagged = {k: v.copy() for k, v in main.items()}
+    flagged["terminals"] = flagged["terminals"].astype(np.float32)
+    flagged["terminals"][4] = value
+    write_h5(os.path.join(OUT, f"bad_flag_{label}.hdf5"), flagged)
+    np.savez(os.path.join(OUT, f"bad_flag_{label}.npz"), **flagged)
+flagged = {k: v.copy() for k, v in main.items()}
+raw = flagged["terminals"].astype(np.uint8)
+raw[4] = 7
+flagged["terminals"] = raw.view(bool)
+write_h5(os.path.join(OUT, "bad_flag_byte.hdf5"), flagged)
+np.savez(os.path.join(OUT, "bad_flag_byte.npz"), **flagged)
+with h5py.File(os.path.join(OUT, "bad_lzf.hdf5"), "w") as f:
+    for k, v in main.items():
+        f.create_dataset(k, data=v, compression="lzf" if k == "terminals" else None)
+with h5py.File(os.path.join(OUT, "bad_fill.hdf5"), "w") as f:
+    rows = 2_000_000_000
+    f.create_dataset("observations", shape=(rows, OBS), dtype="f4")
+    f.create_dataset("actions", shape=(rows, ACT), dtype="f4")
+    f.create_dataset("rewards", shape=(rows,), dtype="f4")
+    f.create_dataset("terminals", shape=(rows,), dtype=bool)
+    f.create_dataset("timeouts", shape=(rows,), dtype=bool)
 
 # Minari: three episodes of Pendulum-v1's spaces (3-D obs, 1-D action), HDF5 storage.
 os.environ["MINARI_DATASETS_PATH"] = os.path.join(OUT, "minari-root")

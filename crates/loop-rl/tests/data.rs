@@ -314,3 +314,240 @@ fn read_transitions_accepts_datasets_and_the_transitions_layout() {
     from_file.write(&path).unwrap();
     assert_eq!(read_transitions(&path, NextObs::Auto).unwrap(), from_file);
 }
+
+#[test]
+fn compressed_npz_from_numpy_reads_like_the_uncompressed_one() {
+    let plain = Dataset::read(&fixtures().join("d4rl.npz")).unwrap();
+    let packed = Dataset::read(&fixtures().join("d4rl_compressed.npz")).unwrap();
+    assert_eq!(packed, plain);
+    let mut npz = read_npz(&fixtures().join("d4rl_compressed.npz")).unwrap();
+    let h = npz.header("observations").unwrap();
+    assert_eq!(
+        (h.descr.as_str(), h.shape.as_slice()),
+        ("<f4", &[15, 3][..])
+    );
+}
+
+fn read_err(path: &Path) -> String {
+    Dataset::read(path).unwrap_err().to_string()
+}
+
+/// Asserts that `loop-rl dataset info PATH` fails with exit status 2 and one `error:` line
+/// holding every needle.
+fn cli_error(path: &Path, needles: &[&str]) {
+    let out = Command::new(env!("CARGO_BIN_EXE_loop-rl"))
+        .args(["dataset", "info"])
+        .arg(path)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    let lines: Vec<&str> = stderr.lines().filter(|l| !l.contains(" WARN ")).collect();
+    assert!(
+        lines.len() == 1 && lines[0].starts_with("error: "),
+        "one line: {stderr}"
+    );
+    for needle in needles {
+        assert!(lines[0].contains(needle), "`{needle}` not in {stderr}");
+    }
+}
+
+#[test]
+fn flags_other_than_zero_and_one_name_the_array_and_the_row() {
+    // The values (NaN, 0.5, 7 in float `terminals`) and a bool byte other than 0/1.
+    for ext in ["hdf5", "npz"] {
+        for (label, shown) in [("nan", "NaN"), ("0.5", "0.5"), ("7", "7"), ("byte", "7")] {
+            let path = fixtures().join(format!("bad_flag_{label}.{ext}"));
+            let e = read_err(&path);
+            assert!(
+                e.contains("`terminals`") && e.contains(&format!("holds {shown} in row 4")),
+                "{label}.{ext}: {e}"
+            );
+        }
+    }
+    cli_error(
+        &fixtures().join("bad_flag_0.5.hdf5"),
+        &["`terminals` holds 0.5 in row 4", "must be 0 or 1"],
+    );
+    // Our own: integer flags, a transitions file's `terminated`, Minari-style names.
+    let dir = tempfile::tempdir().unwrap();
+    let mut d = Dataset::read(&fixtures().join("d4rl.hdf5")).unwrap();
+    d.next_observations = None;
+    let mut npz = loop_rl::io::Npz::create(&dir.path().join("int_flags.npz")).unwrap();
+    let n = d.len();
+    npz.add(
+        "observations",
+        &Array2::from_shape_vec((n, 3), d.observations.clone()).unwrap(),
+    )
+    .unwrap();
+    npz.add(
+        "actions",
+        &Array2::from_shape_vec((n, 2), d.actions.clone()).unwrap(),
+    )
+    .unwrap();
+    npz.add("rewards", &ndarray::Array1::from(d.rewards.clone()))
+        .unwrap();
+    let mut terminals = ndarray::Array1::<i64>::zeros(n);
+    npz.add("terminals", &terminals).unwrap();
+    terminals[11] = -1;
+    npz.add("timeouts", &terminals).unwrap();
+    npz.finish().unwrap();
+    let e = read_err(&dir.path().join("int_flags.npz"));
+    assert!(e.contains("`timeouts` holds -1 in row 11"), "{e}");
+    let t = d.qlearning(NextObs::Auto);
+    t.write(&dir.path().join("t.npz")).unwrap();
+    // A float `terminated` of 2.0 in row 3.
+    let mut npz = loop_rl::io::Npz::create(&dir.path().join("t2.npz")).unwrap();
+    let m = t.len();
+    npz.add(
+        "obs",
+        &Array2::from_shape_vec((m, 3), t.obs.clone()).unwrap(),
+    )
+    .unwrap();
+    npz.add(
+        "actions",
+        &Array2::from_shape_vec((m, 2), t.actions.clone()).unwrap(),
+    )
+    .unwrap();
+    npz.add("rewards", &ndarray::Array1::from(t.rewards.clone()))
+        .unwrap();
+    npz.add(
+        "next_obs",
+        &Array2::from_shape_vec((m, 3), t.next_obs.clone()).unwrap(),
+    )
+    .unwrap();
+    let mut flags = ndarray::Array1::<f32>::zeros(m);
+    flags[3] = 2.0;
+    npz.add("terminated", &flags).unwrap();
+    npz.finish().unwrap();
+    let e = read_transitions(&dir.path().join("t2.npz"), NextObs::Auto)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("`terminated` holds 2 in row 3"), "{e}");
+    assert_eq!(
+        read_transitions(&dir.path().join("t.npz"), NextObs::Auto).unwrap(),
+        t
+    );
+}
+
+#[test]
+fn sizes_are_checked_against_the_file_before_allocating() {
+    // The file: a few kB of HDF5 whose arrays claim 2e9 rows of unwritten fill values
+    // (the kernel killed `dataset info` at 24 GB).
+    let fill = fixtures().join("bad_fill.hdf5");
+    assert!(std::fs::metadata(&fill).unwrap().len() < 4000);
+    let e = read_err(&fill);
+    assert!(
+        e.contains("`observations` claims shape [2000000000, 3] (24000000000 bytes)")
+            && e.contains("stores only 0 bytes"),
+        "{e}"
+    );
+    cli_error(&fill, &["bad_fill.hdf5", "`observations` claims shape"]);
+    // Our own: a D4RL-layout HDF5 whose `rewards` alone is unwritten (10^8 rows, 400 MB).
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("unwritten.hdf5");
+    {
+        let f = hdf5::File::create(&path).unwrap();
+        for (name, cols) in [("observations", 3usize), ("actions", 2)] {
+            f.new_dataset::<f32>()
+                .shape((4, cols))
+                .create(name)
+                .unwrap()
+                .write_raw(&vec![0.5f32; 4 * cols])
+                .unwrap();
+        }
+        f.new_dataset::<f32>()
+            .shape(100_000_000)
+            .create("rewards")
+            .unwrap();
+    }
+    let e = read_err(&path);
+    assert!(
+        e.contains("`rewards` claims shape [100000000] (400000000 bytes)"),
+        "{e}"
+    );
+    // An .npz member whose header claims 10^12 rows.
+    let npz = dir.path().join("huge.npz");
+    let mut d = Dataset::read(&fixtures().join("d4rl.npz")).unwrap();
+    d.next_observations = None;
+    d.write(&npz).unwrap();
+    let mut bytes = std::fs::read(&npz).unwrap();
+    let at = bytes
+        .windows(b"'shape': (15, 3)".len())
+        .position(|w| w == b"'shape': (15, 3)")
+        .expect("an uncompressed header");
+    bytes[at + 10..at + 12].copy_from_slice(b"99");
+    std::fs::write(&npz, &bytes).unwrap();
+    let e = read_err(&npz);
+    assert!(
+        e.contains("array `observations`") && e.contains("claims shape (99, 3)"),
+        "{e}"
+    );
+}
+
+#[test]
+fn unreadable_inputs_say_what_they_are_in_one_line() {
+    // A filter that libhdf5 lacks is named, with the array (it used to blame `terminals` for
+    // any read failure).
+    let lzf = fixtures().join("bad_lzf.hdf5");
+    let e = read_err(&lzf);
+    assert!(
+        e.contains("`terminals` is compressed with the lzf filter (HDF5 id 32000)")
+            && e.contains("HDF5_PLUGIN_PATH"),
+        "{e}"
+    );
+    cli_error(&lzf, &["lzf filter"]);
+    let dir = tempfile::tempdir().unwrap();
+    // A symbolic-link loop is not "does not exist".
+    let lp = dir.path().join("loop.hdf5");
+    std::os::unix::fs::symlink(&lp, &lp).unwrap();
+    assert!(
+        read_err(&lp).contains("symbolic link loop"),
+        "{}",
+        read_err(&lp)
+    );
+    cli_error(&lp, &["loop.hdf5", "symbolic link loop"]);
+    let dangling = dir.path().join("gone.npz");
+    std::os::unix::fs::symlink(dir.path().join("nowhere.npz"), &dangling).unwrap();
+    assert!(read_err(&dangling).contains("dangling symbolic link"));
+    // A directory where Minari's data file belongs.
+    let fake = dir.path().join("fake-minari");
+    std::fs::create_dir_all(fake.join("data/main_data.hdf5")).unwrap();
+    cli_error(&fake, &["a directory where an HDF5 file is expected"]);
+    cli_error(
+        &fake.join("data/main_data.hdf5"),
+        &["a directory where an HDF5 file is expected"],
+    );
+    cli_error(dir.path(), &["not a Minari dataset", "does not exist"]);
+    // A malformed Minari metadata.json is an error naming it, not silently ignored.
+    let src = fixtures().join(expected()["minari"]["path"].as_str().unwrap());
+    let copy = dir.path().join("minari");
+    std::fs::create_dir_all(copy.join("data")).unwrap();
+    std::fs::copy(
+        src.join("data/main_data.hdf5"),
+        copy.join("data/main_data.hdf5"),
+    )
+    .unwrap();
+    std::fs::write(copy.join("data/metadata.json"), "{\"env_spec\": ").unwrap();
+    let e = read_err(&copy);
+    assert!(
+        e.contains("metadata.json: not valid JSON") && !e.contains('\n'),
+        "{e}"
+    );
+    cli_error(&copy, &["metadata.json: not valid JSON"]);
+    std::fs::write(copy.join("data/metadata.json"), "[1, 2]").unwrap();
+    assert!(read_err(&copy).contains("not a JSON object"));
+    // Without metadata.json the task id comes from the file's attributes (none here).
+    std::fs::remove_file(copy.join("data/metadata.json")).unwrap();
+    assert!(Dataset::read(&copy).is_ok());
+    // A bad .npy header inside an .npz is one line.
+    let npz = dir.path().join("garbled.npz");
+    let mut bytes = std::fs::read(fixtures().join("d4rl.npz")).unwrap();
+    let at = bytes
+        .windows(7)
+        .position(|w| w == b"'descr'")
+        .expect("an uncompressed header");
+    bytes[at] = b'!';
+    std::fs::write(&npz, &bytes).unwrap();
+    cli_error(&npz, &["garbled.npz", "bad header"]);
+}

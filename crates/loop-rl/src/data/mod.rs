@@ -300,15 +300,12 @@ impl Dataset {
     /// directory, or its `data/main_data.hdf5`), or an `.npz` in the D4RL layout. The result is
     /// validated.
     pub fn read(path: &Path) -> Result<Dataset> {
-        let data = if path.is_dir() || is_hdf5(path) {
+        let data = if let Some(reason) = crate::io::missing_reason(path) {
+            return Err(Error::Input(format!("dataset {} {reason}", path.display())));
+        } else if path.is_dir() || is_hdf5(path) {
             read_hdf5(path)?
         } else if path.extension().is_some_and(|e| e == "npz") {
             npz::read(path)?
-        } else if !path.exists() {
-            return Err(Error::Input(format!(
-                "dataset {} does not exist",
-                path.display()
-            )));
         } else {
             return Err(Error::Input(format!(
                 "{}: not a dataset this tool reads (D4RL .hdf5/.h5, a Minari dataset directory, or .npz)",
@@ -323,12 +320,6 @@ impl Dataset {
     /// goes along (HDF5 attributes; a JSON array in the `.npz`).
     pub fn write(&self, path: &Path) -> Result<()> {
         self.validate("dataset to write")?;
-        if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
-            std::fs::create_dir_all(parent).map_err(|source| Error::Io {
-                path: parent.to_path_buf(),
-                source,
-            })?;
-        }
         let write: fn(&Dataset, &Path) -> Result<()> =
             match path.extension().and_then(|e| e.to_str()) {
                 Some("hdf5" | "h5") => write_hdf5,
@@ -340,18 +331,9 @@ impl Dataset {
                     )));
                 }
             };
-        // Written beside the destination and renamed into place: an interruption leaves either
-        // the old file or the new one, never half a file.
-        let name = path
-            .file_name()
-            .and_then(|n| n.to_str())
-            .unwrap_or("dataset");
-        let tmp = path.with_file_name(format!(".{name}.tmp"));
-        write(self, &tmp)?;
-        std::fs::rename(&tmp, path).map_err(|source| Error::Io {
-            path: path.to_path_buf(),
-            source,
-        })
+        // Written beside the destination, flushed and renamed into place: an interruption or a
+        // full disk leaves either the old file or the new one, never half a file.
+        crate::io::write_file_atomic(path, |tmp| write(self, tmp))
     }
 
     /// The reference scores to normalise returns with: the file's own (measured on the same task
@@ -366,6 +348,29 @@ impl Dataset {
         }
         self.meta.env_id.as_deref().and_then(score::d4rl_reference)
     }
+}
+
+/// Flags from numbers: each must be 0 or 1 (false or true); anything else (NaN, 0.5, 7) is an
+/// error naming the array (`what`: file and array) and the row.
+pub(crate) fn flags_from_values(
+    values: impl IntoIterator<Item = f64>,
+    what: &str,
+) -> Result<Vec<bool>> {
+    values
+        .into_iter()
+        .enumerate()
+        .map(|(row, v)| {
+            if v == 0.0 {
+                Ok(false)
+            } else if v == 1.0 {
+                Ok(true)
+            } else {
+                Err(Error::Input(format!(
+                    "{what} holds {v} in row {row}; a flag must be 0 or 1 (or a bool)"
+                )))
+            }
+        })
+        .collect()
 }
 
 /// D4RL's episode length for its MuJoCo tasks: a file without `timeouts` marks one every this many
