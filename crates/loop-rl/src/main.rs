@@ -9,7 +9,7 @@ use ndarray::{Array1, Array2};
 
 use loop_rl::agents;
 use loop_rl::config::{Config, ConfigBuilder, PRESETS};
-use loop_rl::io::{Npz, read_npy};
+use loop_rl::io::read_npy;
 use loop_rl::report::plot;
 use loop_rl::rollout::rollout;
 use loop_rl::seeding::Seeds;
@@ -623,6 +623,9 @@ struct ModelFitArgs {
     /// The model directory to write (weights, normaliser, elites, config).
     #[arg(long, value_name = "DIR")]
     out: PathBuf,
+    /// Replace an existing model directory --out (once the new one is completely written).
+    #[arg(long)]
+    force: bool,
     /// Master seed (run.seed).
     #[arg(long)]
     seed: Option<u64>,
@@ -650,7 +653,7 @@ fn cmd_model(command: ModelCommand) -> anyhow::Result<()> {
             let config = resolve(&args.config, &flags)?;
             // SAFETY: no other thread exists yet in this command.
             unsafe { loop_nn::init_threading(Some(config.run.threads)) };
-            loop_rl::model::cli::fit_command(&args.data, &args.out, &config)?;
+            loop_rl::model::cli::fit_command(&args.data, &args.out, &config, args.force)?;
         }
         ModelCommand::Eval(args) => {
             // SAFETY: no other thread exists yet in this command.
@@ -990,12 +993,7 @@ fn cmd_env_rollout(args: RolloutArgs) -> anyhow::Result<()> {
     let state: Array1<f64> = read_npy(&args.init_state, "float64 ('<f8')")?;
     let actions: Array2<f32> = read_npy(&args.actions, "float32 ('<f4')")?;
     let result = rollout(&args.env, state.as_slice().expect("contiguous"), &actions)?;
-    let mut npz = Npz::create(&args.out)?;
-    npz.add("obs", &result.obs)?;
-    npz.add("reward", &result.reward)?;
-    npz.add("terminated", &result.terminated)?;
-    npz.add("truncated", &result.truncated)?;
-    npz.finish()?;
+    result.write(&args.out)?;
     println!(
         "{}: {} steps, return {:.4}, {} terminated, {} truncated → {}",
         args.env,

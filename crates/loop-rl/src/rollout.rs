@@ -1,8 +1,11 @@
 //! Open-loop rollouts from a set state: the `loop-rl env rollout` command and parity checks.
 
+use std::path::Path;
+
 use ndarray::{Array1, Array2};
 
 use crate::error::{Error, Result};
+use crate::io::{Npz, write_file_atomic};
 
 /// What a rollout of T actions produced.
 #[derive(Debug, Clone, PartialEq)]
@@ -14,8 +17,24 @@ pub struct Rollout {
     pub truncated: Array1<bool>,
 }
 
+impl Rollout {
+    /// Writes `obs`, `reward`, `terminated` and `truncated` as an `.npz`, through a temporary file
+    /// renamed into place (a full disk leaves the previous file as it was).
+    pub fn write(&self, path: &Path) -> Result<()> {
+        write_file_atomic(path, |tmp| {
+            let mut npz = Npz::create(tmp)?;
+            npz.add("obs", &self.obs)?;
+            npz.add("reward", &self.reward)?;
+            npz.add("terminated", &self.terminated)?;
+            npz.add("truncated", &self.truncated)?;
+            npz.finish()
+        })
+    }
+}
+
 /// Makes `env_id` (with its time limit), resets it with seed 0, sets `state` and applies every row
-/// of `actions`, continuing past terminations so that all T rows exist.
+/// of `actions`, continuing past terminations so that all T rows exist. A non-finite value in the
+/// state or the actions is an error naming where it is (MuJoCo would reset itself silently).
 pub fn rollout(env_id: &str, state: &[f64], actions: &Array2<f32>) -> Result<Rollout> {
     let mut env = loop_envs::make(env_id)?;
     let act_dim = env.spec().act_dim();
@@ -24,6 +43,20 @@ pub fn rollout(env_id: &str, state: &[f64], actions: &Array2<f32>) -> Result<Rol
             "actions have {} columns, {env_id} takes {act_dim}-dimensional actions (shape must be [T, {act_dim}])",
             actions.ncols()
         )));
+    }
+    if let Some(i) = state.iter().position(|v| !v.is_finite()) {
+        return Err(Error::Input(format!(
+            "the initial state holds a non-finite value ({}) at index {i}; every value must be finite",
+            state[i]
+        )));
+    }
+    for (t, row) in actions.rows().into_iter().enumerate() {
+        if let Some(j) = row.iter().position(|v| !v.is_finite()) {
+            return Err(Error::Input(format!(
+                "the actions hold a non-finite value ({}) in row {t}, column {j}; every action must be finite",
+                row[j]
+            )));
+        }
     }
     env.reset(Some(0));
     let first = env.set_state(state)?;

@@ -27,7 +27,7 @@ fn fit_then_eval_from_files() {
     data.write(&file).unwrap();
     assert_eq!(TransitionData::read(&file).unwrap(), data);
     let out = dir.path().join("model");
-    let report = fit_command(&file, &out, &config()).unwrap();
+    let report = fit_command(&file, &out, &config(), false).unwrap();
     assert_eq!(report.holdout_mse.len(), 4);
     let model = DynamicsModel::load(&out).unwrap();
     assert_eq!(model.elites(), report.elites.as_slice());
@@ -67,7 +67,7 @@ fn wrong_array_name_or_shape_is_a_clear_error() {
         npz.add("terminated", &Array1::<bool>::from_elem(n, false))
             .unwrap();
     });
-    let err = fit_command(&path, &dir.path().join("m"), &config())
+    let err = fit_command(&path, &dir.path().join("m"), &config(), false)
         .unwrap_err()
         .to_string();
     assert!(

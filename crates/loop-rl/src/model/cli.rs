@@ -119,18 +119,70 @@ pub fn open_loop_mse(
     ))
 }
 
+/// Checks that `out` may receive a model directory before anything is trained: it does not exist,
+/// is an empty directory, or (with `force`) is a model directory (it holds `model.json`). A file,
+/// or a directory that holds something else, is never replaced.
+pub fn check_model_out(out: &Path, force: bool) -> Result<()> {
+    let meta = match std::fs::symlink_metadata(out) {
+        Ok(m) => m,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+        Err(e) => return Err(Error::Input(format!("--out {}: {e}", out.display()))),
+    };
+    if let Some(reason) = crate::io::missing_reason(out) {
+        return Err(Error::Input(format!(
+            "--out {} {reason}; choose another --out",
+            out.display()
+        )));
+    }
+    if !out.is_dir() {
+        return Err(Error::Input(format!(
+            "--out {} is a {}, not a model directory; choose another --out",
+            out.display(),
+            if meta.file_type().is_symlink() {
+                "symbolic link to a file"
+            } else {
+                "file"
+            }
+        )));
+    }
+    let empty = std::fs::read_dir(out)
+        .map_err(|e| Error::Input(format!("--out {}: {e}", out.display())))?
+        .next()
+        .is_none();
+    if empty {
+        return Ok(());
+    }
+    let is_model = out.join(super::ensemble::META_FILE).is_file();
+    match (is_model, force) {
+        (true, true) => Ok(()),
+        (true, false) => Err(Error::Input(format!(
+            "--out {} already holds a model; pass --force to replace it (the old one stays until the new one is completely written), or choose another --out",
+            out.display()
+        ))),
+        (false, _) => Err(Error::Input(format!(
+            "--out {} is a directory that holds other files (no {}), not a model directory; choose another --out (--force replaces only model directories)",
+            out.display(),
+            super::ensemble::META_FILE
+        ))),
+    }
+}
+
 /// `loop-rl model fit`: trains a fresh ensemble (the `model` section of `config`, seed
 /// `run.seed`) on every transition of `data` and writes the model directory `out`. Prints the
 /// training summary and returns it. The kernels run on rayon's global pool (the binary sizes it
-/// from `run.threads`).
-pub fn fit_command(data: &Path, out: &Path, config: &Config) -> Result<FitReport> {
+/// from `run.threads`). An existing model directory `out` is refused unless `force` (see
+/// [`check_model_out`]), before the data is read; the directory is written beside `out` and
+/// then takes its place in one step, so an error (a full disk included) or an interruption never
+/// leaves a mix of old and new files.
+pub fn fit_command(data: &Path, out: &Path, config: &Config, force: bool) -> Result<FitReport> {
+    check_model_out(out, force)?;
     let set = crate::data::read_transitions(data, crate::data::NextObs::Auto)?;
     let seeds = Seeds::new(config.run.seed);
     let cfg = config.model.clone();
     let mut model =
         DynamicsModel::new(&cfg, set.obs_dim, set.act_dim, &mut seeds.rng("model-init"))?;
     let report = model.fit(&set.transitions(), &mut seeds.rng("model"))?;
-    model.save(out)?;
+    crate::io::write_dir_atomic(out, |dir| model.save(dir))?;
     println!(
         "model fit on {}: {} transitions (obs_dim {}, act_dim {}), {} train / {} hold-out rows",
         data.display(),

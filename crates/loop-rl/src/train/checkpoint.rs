@@ -72,25 +72,16 @@ pub fn write(
     Ok(dest)
 }
 
-/// Writes `dir/step-<N>/` through a temporary directory renamed into place (an interruption
-/// leaves no half snapshot); older snapshots stay. Returns the snapshot's path.
+/// Writes `dir/step-<N>/` through a temporary directory, flushed to disk and then put in place in
+/// one step ([`crate::io::write_dir_atomic`]: an interruption leaves no half snapshot); older
+/// snapshots stay. Returns the snapshot's path.
 pub fn write_snapshot(
     dir: &Path,
     step: usize,
     save: impl FnOnce(&Path) -> Result<()>,
 ) -> Result<PathBuf> {
-    let name = format!("step-{step:09}");
-    let tmp = dir.join(format!(".tmp-{name}"));
-    let dest = dir.join(&name);
-    if tmp.exists() {
-        std::fs::remove_dir_all(&tmp).at(&tmp)?;
-    }
-    std::fs::create_dir_all(&tmp).at(&tmp)?;
-    save(&tmp)?;
-    if dest.exists() {
-        std::fs::remove_dir_all(&dest).at(&dest)?;
-    }
-    std::fs::rename(&tmp, &dest).at(&dest)?;
+    let dest = dir.join(format!("step-{step:09}"));
+    crate::io::write_dir_atomic(&dest, save)?;
     Ok(dest)
 }
 
