@@ -1036,6 +1036,10 @@ fn run(cli: Cli) -> anyhow::Result<()> {
 fn main() -> ExitCode {
     // SAFETY: first thing in main, before any other thread exists.
     unsafe { loop_nn::init_threading(None) };
+    // A closed pipe (`loop-rl dataset info FILE | head`) ends the process quietly, as it does
+    // other Unix tools, instead of a panic in println!.
+    // SAFETY: as above; SIG_DFL is a valid disposition for SIGPIPE.
+    unsafe { libc::signal(libc::SIGPIPE, libc::SIG_DFL) };
     match run(Cli::parse()) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

@@ -551,3 +551,19 @@ fn unreadable_inputs_say_what_they_are_in_one_line() {
     std::fs::write(&npz, &bytes).unwrap();
     cli_error(&npz, &["garbled.npz", "bad header"]);
 }
+
+#[test]
+fn a_closed_stdout_ends_dataset_info_quietly() {
+    // `loop-rl dataset info FILE | head -1`: the reader goes away before the output is written.
+    let mut child = Command::new(env!("CARGO_BIN_EXE_loop-rl"))
+        .args(["dataset", "info"])
+        .arg(fixtures().join("d4rl.hdf5"))
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take());
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!stderr.contains("panicked"), "{stderr}");
+}
