@@ -286,6 +286,30 @@ fn hdf5_mutations(cases: &mut Vec<Case>, name: &str, h5: &[u8], target: Target, 
     }
 }
 
+/// Dataspace mutations of an HDF5 file whose 2-D arrays have `rows` rows: every place where
+/// `rows` and a column count follow each other as 64-bit little-endian numbers (a dataspace's
+/// dimensions, or its maximum dimensions, which may change nothing) is made to claim 2e9 or 1e15
+/// rows. Where the dimensions change, the read must fail before allocating (checked below).
+fn hdf5_dims_mutations(cases: &mut Vec<Case>, name: &str, h5: &[u8], target: Target, rows: u64) {
+    for cols in [2u64, 3] {
+        let mut pattern = rows.to_le_bytes().to_vec();
+        pattern.extend_from_slice(&cols.to_le_bytes());
+        for at in find_all(h5, &pattern) {
+            for claim in [2_000_000_000u64, 1_000_000_000_000_000] {
+                let mut b = h5.to_vec();
+                b[at..at + 8].copy_from_slice(&claim.to_le_bytes());
+                cases.push(Case {
+                    label: format!("{name}: dimensions at {at} claim [{claim}, {cols}]"),
+                    file_name: name.to_string(),
+                    bytes: b,
+                    target,
+                    must_fail: false,
+                });
+            }
+        }
+    }
+}
+
 fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_loop-rl"))
 }
@@ -445,12 +469,18 @@ fn generated_bad_files_are_one_line_errors_never_panics() {
             _ => {
                 truncations(&mut cases, name, &bytes, *target, 0, 30);
                 hdf5_mutations(&mut cases, name, &bytes, *target, 20);
+                if *name != "main_data.hdf5" {
+                    let before = cases.len();
+                    hdf5_dims_mutations(&mut cases, name, &bytes, *target, 15);
+                    assert!(cases.len() > before, "{name}: no dataspace found");
+                }
             }
         }
     }
 
     let mut failed = 0;
     let mut spawned = 0;
+    let mut dims_refused = 0;
     for (i, case) in cases.iter().enumerate() {
         let case_dir = dir.path().join(format!("case-{i}"));
         std::fs::create_dir(&case_dir).unwrap();
@@ -463,6 +493,9 @@ fn generated_bad_files_are_one_line_errors_never_panics() {
             Ok(()) => assert!(!case.must_fail, "{}: read as valid", case.label),
             Err(e) => {
                 failed += 1;
+                if case.label.contains("dimensions at") && e.contains("claims shape") {
+                    dims_refused += 1;
+                }
                 assert!(
                     !e.contains('\n') && !e.trim().is_empty(),
                     "{}: not one line: {e}",
@@ -483,10 +516,14 @@ fn generated_bad_files_are_one_line_errors_never_panics() {
         std::fs::remove_dir_all(&case_dir).unwrap();
     }
     eprintln!(
-        "{} generated cases: {failed} rejected with a one-line error, {} read as valid files; {spawned} run through the binary",
+        "{} generated cases: {failed} rejected with a one-line error ({dims_refused} HDF5 dimensions claiming 2e9 rows or more), {} read as valid files; {spawned} run through the binary",
         cases.len(),
         cases.len() - failed
     );
     assert!(cases.len() >= 400, "{} cases", cases.len());
+    assert!(
+        dims_refused >= 4,
+        "HDF5 dimensions that claim 2e9 rows are refused by the size check ({dims_refused})"
+    );
     assert!(spawned >= 30, "{spawned} spawned");
 }
