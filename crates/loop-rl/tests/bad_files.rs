@@ -527,3 +527,69 @@ fn generated_bad_files_are_one_line_errors_never_panics() {
     );
     assert!(spawned >= 30, "{spawned} spawned");
 }
+
+#[test]
+fn a_model_json_claiming_a_network_larger_than_its_weights_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let n = 300;
+    let f = |i: usize, k: usize| ((i * 7 + k * 3) as f32 * 0.37).sin();
+    let data = loop_rl::data::TransitionData {
+        obs_dim: 3,
+        act_dim: 1,
+        obs: (0..n * 3).map(|j| f(j / 3, j % 3)).collect(),
+        actions: (0..n).map(|i| f(i, 9)).collect(),
+        rewards: (0..n).map(|i| f(i, 11)).collect(),
+        next_obs: (0..n * 3).map(|j| f(j / 3 + 1, j % 3)).collect(),
+        terminated: vec![false; n],
+    };
+    let file = dir.path().join("t.npz");
+    data.write(&file).unwrap();
+    let model = dir.path().join("model");
+    let out = bin()
+        .args(["model", "fit", "--data", file.to_str().unwrap(), "--out"])
+        .arg(&model)
+        .args([
+            "--set",
+            "model.ensemble_size=3",
+            "--set",
+            "model.elites=2",
+            "--set",
+            "model.hidden=[16, 16]",
+            "--set",
+            "model.weight_decay=[1e-5, 1e-5, 1e-5]",
+            "--set",
+            "model.max_epochs=2",
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let json_path = model.join("model.json");
+    let good: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json_path).unwrap()).unwrap();
+    let eval = || {
+        bin()
+            .args(["model", "eval", "--model"])
+            .arg(&model)
+            .args(["--data", file.to_str().unwrap()])
+            .output()
+            .unwrap()
+    };
+    assert!(eval().status.success());
+    for (key, value) in [
+        ("hidden", serde_json::json!([1_000_000, 1_000_000])),
+        ("hidden", serde_json::json!([u64::MAX, 16])),
+        ("ensemble_size", serde_json::json!(1_000_000_000u64)),
+    ] {
+        let mut v = good.clone();
+        v["config"][key] = value.clone();
+        std::fs::write(&json_path, v.to_string()).unwrap();
+        let out = eval();
+        assert_one_error_line(&out, &format!("model.json with {key} = {value}"));
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(stderr.contains("a corrupt model.json"), "{stderr}");
+    }
+}

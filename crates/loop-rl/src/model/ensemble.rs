@@ -648,6 +648,7 @@ impl DynamicsModel {
                 meta.version
             )));
         }
+        check_network_size(&meta, &path, &dir.join(WEIGHTS_FILE))?;
         let in_dim = meta.obs_dim + meta.act_dim;
         if meta.normaliser.mean.len() != in_dim || meta.normaliser.std.len() != in_dim {
             return Err(Error::Input(format!(
@@ -684,6 +685,49 @@ impl DynamicsModel {
             model.opt = Some(opt);
         }
         Ok(model)
+    }
+}
+
+/// The network that `model.json` (`path`) describes must fit in its weights file (`weights`,
+/// float32 values) before it is allocated: a corrupt model.json claiming 10^12 parameters is an
+/// error, not an aborted process.
+fn check_network_size(meta: &ModelMeta, path: &Path, weights: &Path) -> Result<()> {
+    let Ok(stored) = std::fs::metadata(weights).map(|m| m.len()) else {
+        return Ok(()); // reading the weights names the problem
+    };
+    let out = meta
+        .obs_dim
+        .checked_add(usize::from(meta.config.learn_reward))
+        .and_then(|d| d.checked_mul(2));
+    let widths: Option<Vec<usize>> = std::iter::once(meta.obs_dim.checked_add(meta.act_dim))
+        .chain(meta.config.hidden.iter().map(|&h| Some(h)))
+        .chain(std::iter::once(out))
+        .collect();
+    let bytes = widths.and_then(|w| {
+        w.windows(2)
+            .try_fold(0u64, |sum, l| {
+                (l[0] as u64)
+                    .checked_add(1)?
+                    .checked_mul(l[1] as u64)
+                    .and_then(|n| sum.checked_add(n))
+            })?
+            .checked_mul(meta.config.ensemble_size as u64)?
+            .checked_mul(4)
+    });
+    match bytes {
+        Some(b) if b <= stored => Ok(()),
+        _ => Err(Error::Input(format!(
+            "{}: describes {} members of hidden widths {:?} (obs_dim {}, act_dim {}), {} of float32 weights, but {} holds {stored} bytes: a corrupt model.json",
+            path.display(),
+            meta.config.ensemble_size,
+            meta.config.hidden,
+            meta.obs_dim,
+            meta.act_dim,
+            bytes.map_or("more bytes than a 64-bit size can count".to_string(), |b| {
+                format!("{b} bytes")
+            }),
+            weights.display()
+        ))),
     }
 }
 
