@@ -39,6 +39,12 @@ use std::cell::Cell;
 pub enum Error {
     #[error(transparent)]
     Candle(#[from] candle_core::Error),
+    /// A checkpoint file that cannot be read (missing, truncated, not safetensors).
+    #[error("checkpoint {file}: cannot read it ({reason})")]
+    Unreadable { file: String, reason: String },
+    /// A checkpoint file that cannot be written (a missing directory, a full disk).
+    #[error("checkpoint {file}: cannot write it ({reason})")]
+    Unwritable { file: String, reason: String },
     #[error("checkpoint {file}: tensor `{name}` is missing (the file holds: {available})")]
     MissingTensor {
         file: String,
@@ -73,13 +79,10 @@ pub enum Error {
     },
     #[error("invalid configuration: {0}")]
     Config(String),
-    /// A checkpoint file that cannot be read (missing, truncated, not safetensors).
-    #[error("checkpoint {file}: cannot read it ({reason})")]
-    Unreadable { file: String, reason: String },
-    /// A checkpoint file that cannot be written (a missing directory, a full disk).
-    #[error("checkpoint {file}: cannot write it ({reason})")]
-    Unwritable { file: String, reason: String },
 }
+
+/// Result of this crate.
+pub type Result<T> = std::result::Result<T, Error>;
 
 impl Error {
     /// `e`, an error reading (`write` false) or writing `file`, as an error that names the file,
@@ -98,9 +101,6 @@ impl Error {
         }
     }
 }
-
-/// Result of this crate.
-pub type Result<T> = std::result::Result<T, Error>;
 
 /// Hidden/output activations supported by the layers.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]

@@ -9,7 +9,7 @@ use ndarray::{Array1, Array2};
 
 use loop_rl::agents;
 use loop_rl::config::{Config, ConfigBuilder, PRESETS};
-use loop_rl::io::read_npy;
+use loop_rl::io::{Npz, read_npy};
 use loop_rl::report::plot;
 use loop_rl::rollout::rollout;
 use loop_rl::seeding::Seeds;
@@ -993,7 +993,15 @@ fn cmd_env_rollout(args: RolloutArgs) -> anyhow::Result<()> {
     let state: Array1<f64> = read_npy(&args.init_state, "float64 ('<f8')")?;
     let actions: Array2<f32> = read_npy(&args.actions, "float32 ('<f4')")?;
     let result = rollout(&args.env, state.as_slice().expect("contiguous"), &actions)?;
-    result.write(&args.out)?;
+    // Written beside OUT, flushed and renamed: a full disk leaves the previous OUT as it was.
+    loop_rl::io::write_file_atomic(&args.out, |tmp| {
+        let mut npz = Npz::create(tmp)?;
+        npz.add("obs", &result.obs)?;
+        npz.add("reward", &result.reward)?;
+        npz.add("terminated", &result.terminated)?;
+        npz.add("truncated", &result.truncated)?;
+        npz.finish()
+    })?;
     println!(
         "{}: {} steps, return {:.4}, {} terminated, {} truncated → {}",
         args.env,
@@ -1034,12 +1042,12 @@ fn run(cli: Cli) -> anyhow::Result<()> {
 }
 
 fn main() -> ExitCode {
-    // SAFETY: first thing in main, before any other thread exists.
-    unsafe { loop_nn::init_threading(None) };
     // A closed pipe (`loop-rl dataset info FILE | head`) ends the process quietly, as it does
     // other Unix tools, instead of a panic in println!.
-    // SAFETY: as above; SIG_DFL is a valid disposition for SIGPIPE.
+    // SAFETY: before any other thread exists; SIG_DFL is a valid disposition for SIGPIPE.
     unsafe { libc::signal(libc::SIGPIPE, libc::SIG_DFL) };
+    // SAFETY: first thing in main, before any other thread exists.
+    unsafe { loop_nn::init_threading(None) };
     match run(Cli::parse()) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

@@ -1,11 +1,8 @@
 //! Open-loop rollouts from a set state: the `loop-rl env rollout` command and parity checks.
 
-use std::path::Path;
-
 use ndarray::{Array1, Array2};
 
 use crate::error::{Error, Result};
-use crate::io::{Npz, write_file_atomic};
 
 /// What a rollout of T actions produced.
 #[derive(Debug, Clone, PartialEq)]
@@ -15,21 +12,6 @@ pub struct Rollout {
     pub reward: Array1<f64>,
     pub terminated: Array1<bool>,
     pub truncated: Array1<bool>,
-}
-
-impl Rollout {
-    /// Writes `obs`, `reward`, `terminated` and `truncated` as an `.npz`, through a temporary file
-    /// renamed into place (a full disk leaves the previous file as it was).
-    pub fn write(&self, path: &Path) -> Result<()> {
-        write_file_atomic(path, |tmp| {
-            let mut npz = Npz::create(tmp)?;
-            npz.add("obs", &self.obs)?;
-            npz.add("reward", &self.reward)?;
-            npz.add("terminated", &self.terminated)?;
-            npz.add("truncated", &self.truncated)?;
-            npz.finish()
-        })
-    }
 }
 
 /// Makes `env_id` (with its time limit), resets it with seed 0, sets `state` and applies every row
