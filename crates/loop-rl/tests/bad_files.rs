@@ -590,6 +590,6 @@ fn a_model_json_claiming_a_network_larger_than_its_weights_is_refused() {
         let out = eval();
         assert_one_error_line(&out, &format!("model.json with {key} = {value}"));
         let stderr = String::from_utf8_lossy(&out.stderr);
-        assert!(stderr.contains("a corrupt model.json"), "{stderr}");
+        assert!(stderr.contains("or model.json is corrupt"), "{stderr}");
     }
 }

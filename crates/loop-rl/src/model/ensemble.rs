@@ -584,11 +584,10 @@ impl DynamicsModel {
         std::fs::create_dir_all(dir).at(dir)?;
         self.params()
             .save(dir.join(WEIGHTS_FILE))
-            .map_err(|e| Error::Input(format!("{}: {e}", dir.join(WEIGHTS_FILE).display())))?;
+            .map_err(|e| at_file(&dir.join(WEIGHTS_FILE), e))?;
         if let Some(opt) = &self.opt {
-            opt.save(dir.join(OPTIMIZER_FILE)).map_err(|e| {
-                Error::Input(format!("{}: {e}", dir.join(OPTIMIZER_FILE).display()))
-            })?;
+            opt.save(dir.join(OPTIMIZER_FILE))
+                .map_err(|e| at_file(&dir.join(OPTIMIZER_FILE), e))?;
         }
         let meta = ModelMeta {
             format: FORMAT.into(),
@@ -663,7 +662,7 @@ impl DynamicsModel {
         model
             .params()
             .load(&wpath)
-            .map_err(|e| Error::Input(format!("{}: {e}", wpath.display())))?;
+            .map_err(|e| at_file(&wpath, e))?;
         model.set_normaliser(meta.normaliser);
         if !meta.holdout_mse.is_empty() && meta.holdout_mse.len() != model.members() {
             return Err(Error::Input(format!(
@@ -680,17 +679,26 @@ impl DynamicsModel {
         let opath = dir.join(OPTIMIZER_FILE);
         if opath.exists() {
             let mut opt = super::trainer::make_optimizer(&model)?;
-            opt.load(&opath)
-                .map_err(|e| Error::Input(format!("{}: {e}", opath.display())))?;
+            opt.load(&opath).map_err(|e| at_file(&opath, e))?;
             model.opt = Some(opt);
         }
         Ok(model)
     }
 }
 
+/// A loop-nn error about `path`, naming the file once (loop-nn's checkpoint errors already do).
+fn at_file(path: &Path, e: loop_nn::Error) -> Error {
+    let (file, text) = (path.display().to_string(), e.to_string());
+    if text.contains(&file) {
+        Error::Input(text)
+    } else {
+        Error::Input(format!("{file}: {text}"))
+    }
+}
+
 /// The network that `model.json` (`path`) describes must fit in its weights file (`weights`,
-/// float32 values) before it is allocated: a corrupt model.json claiming 10^12 parameters is an
-/// error, not an aborted process.
+/// float32 values) before it is allocated: a corrupt model.json claiming 10^12 parameters (or a
+/// truncated weights file) is an error, not an aborted process.
 fn check_network_size(meta: &ModelMeta, path: &Path, weights: &Path) -> Result<()> {
     let Ok(stored) = std::fs::metadata(weights).map(|m| m.len()) else {
         return Ok(()); // reading the weights names the problem
@@ -717,7 +725,7 @@ fn check_network_size(meta: &ModelMeta, path: &Path, weights: &Path) -> Result<(
     match bytes {
         Some(b) if b <= stored => Ok(()),
         _ => Err(Error::Input(format!(
-            "{}: describes {} members of hidden widths {:?} (obs_dim {}, act_dim {}), {} of float32 weights, but {} holds {stored} bytes: a corrupt model.json",
+            "{}: describes {} members of hidden widths {:?} (obs_dim {}, act_dim {}), {} of float32 weights, but {} holds {stored} bytes: the weights file is truncated or model.json is corrupt",
             path.display(),
             meta.config.ensemble_size,
             meta.config.hidden,
