@@ -628,6 +628,9 @@ struct ModelFitArgs {
     /// The model directory to write (weights, normaliser, elites, config).
     #[arg(long, value_name = "DIR")]
     out: PathBuf,
+    /// Replace an existing model directory --out (once the new one is completely written).
+    #[arg(long)]
+    force: bool,
     /// Master seed (run.seed).
     #[arg(long)]
     seed: Option<u64>,
@@ -655,7 +658,7 @@ fn cmd_model(command: ModelCommand) -> anyhow::Result<()> {
             let config = resolve(&args.config, &flags)?;
             // SAFETY: no other thread exists yet in this command.
             unsafe { loop_nn::init_threading(Some(config.run.threads)) };
-            loop_rl::model::cli::fit_command(&args.data, &args.out, &config)?;
+            loop_rl::model::cli::fit_command(&args.data, &args.out, &config, args.force)?;
         }
         ModelCommand::Eval(args) => {
             // SAFETY: no other thread exists yet in this command.
@@ -995,12 +998,15 @@ fn cmd_env_rollout(args: RolloutArgs) -> anyhow::Result<()> {
     let state: Array1<f64> = read_npy(&args.init_state, "float64 ('<f8')")?;
     let actions: Array2<f32> = read_npy(&args.actions, "float32 ('<f4')")?;
     let result = rollout(&args.env, state.as_slice().expect("contiguous"), &actions)?;
-    let mut npz = Npz::create(&args.out)?;
-    npz.add("obs", &result.obs)?;
-    npz.add("reward", &result.reward)?;
-    npz.add("terminated", &result.terminated)?;
-    npz.add("truncated", &result.truncated)?;
-    npz.finish()?;
+    // Written beside OUT, flushed and renamed: a full disk leaves the previous OUT as it was.
+    loop_rl::io::write_file_atomic(&args.out, |tmp| {
+        let mut npz = Npz::create(tmp)?;
+        npz.add("obs", &result.obs)?;
+        npz.add("reward", &result.reward)?;
+        npz.add("terminated", &result.terminated)?;
+        npz.add("truncated", &result.truncated)?;
+        npz.finish()
+    })?;
     println!(
         "{}: {} steps, return {:.4}, {} terminated, {} truncated → {}",
         args.env,
@@ -1041,6 +1047,10 @@ fn run(cli: Cli) -> anyhow::Result<()> {
 }
 
 fn main() -> ExitCode {
+    // A closed pipe (`loop-rl dataset info FILE | head`) ends the process quietly, as it does
+    // other Unix tools, instead of a panic in println!.
+    // SAFETY: before any other thread exists; SIG_DFL is a valid disposition for SIGPIPE.
+    unsafe { libc::signal(libc::SIGPIPE, libc::SIG_DFL) };
     // SAFETY: first thing in main, before any other thread exists.
     unsafe { loop_nn::init_threading(None) };
     match run(Cli::parse()) {

@@ -15,7 +15,8 @@ pub struct Rollout {
 }
 
 /// Makes `env_id` (with its time limit), resets it with seed 0, sets `state` and applies every row
-/// of `actions`, continuing past terminations so that all T rows exist.
+/// of `actions`, continuing past terminations so that all T rows exist. A non-finite value in the
+/// state or the actions is an error naming where it is (MuJoCo would reset itself silently).
 pub fn rollout(env_id: &str, state: &[f64], actions: &Array2<f32>) -> Result<Rollout> {
     let mut env = loop_envs::make(env_id)?;
     let act_dim = env.spec().act_dim();
@@ -24,6 +25,20 @@ pub fn rollout(env_id: &str, state: &[f64], actions: &Array2<f32>) -> Result<Rol
             "actions have {} columns, {env_id} takes {act_dim}-dimensional actions (shape must be [T, {act_dim}])",
             actions.ncols()
         )));
+    }
+    if let Some(i) = state.iter().position(|v| !v.is_finite()) {
+        return Err(Error::Input(format!(
+            "the initial state holds a non-finite value ({}) at index {i}; every value must be finite",
+            state[i]
+        )));
+    }
+    for (t, row) in actions.rows().into_iter().enumerate() {
+        if let Some(j) = row.iter().position(|v| !v.is_finite()) {
+            return Err(Error::Input(format!(
+                "the actions hold a non-finite value ({}) in row {t}, column {j}; every action must be finite",
+                row[j]
+            )));
+        }
     }
     env.reset(Some(0));
     let first = env.set_state(state)?;

@@ -590,11 +590,10 @@ impl DynamicsModel {
         std::fs::create_dir_all(dir).at(dir)?;
         self.params()
             .save(dir.join(WEIGHTS_FILE))
-            .map_err(|e| Error::Input(format!("{}: {e}", dir.join(WEIGHTS_FILE).display())))?;
+            .map_err(|e| at_file(&dir.join(WEIGHTS_FILE), e))?;
         if let Some(opt) = &self.opt {
-            opt.save(dir.join(OPTIMIZER_FILE)).map_err(|e| {
-                Error::Input(format!("{}: {e}", dir.join(OPTIMIZER_FILE).display()))
-            })?;
+            opt.save(dir.join(OPTIMIZER_FILE))
+                .map_err(|e| at_file(&dir.join(OPTIMIZER_FILE), e))?;
         }
         let meta = ModelMeta {
             format: FORMAT.into(),
@@ -654,6 +653,7 @@ impl DynamicsModel {
                 meta.version
             )));
         }
+        check_network_size(&meta, &path, &dir.join(WEIGHTS_FILE))?;
         let in_dim = meta.obs_dim + meta.act_dim;
         if meta.normaliser.mean.len() != in_dim || meta.normaliser.std.len() != in_dim {
             return Err(Error::Input(format!(
@@ -668,7 +668,7 @@ impl DynamicsModel {
         model
             .params()
             .load(&wpath)
-            .map_err(|e| Error::Input(format!("{}: {e}", wpath.display())))?;
+            .map_err(|e| at_file(&wpath, e))?;
         model.set_normaliser(meta.normaliser);
         if !meta.holdout_mse.is_empty() && meta.holdout_mse.len() != model.members() {
             return Err(Error::Input(format!(
@@ -685,11 +685,63 @@ impl DynamicsModel {
         let opath = dir.join(OPTIMIZER_FILE);
         if opath.exists() {
             let mut opt = super::trainer::make_optimizer(&model)?;
-            opt.load(&opath)
-                .map_err(|e| Error::Input(format!("{}: {e}", opath.display())))?;
+            opt.load(&opath).map_err(|e| at_file(&opath, e))?;
             model.opt = Some(opt);
         }
         Ok(model)
+    }
+}
+
+/// A loop-nn error about `path`, naming the file once (loop-nn's checkpoint errors already do).
+fn at_file(path: &Path, e: loop_nn::Error) -> Error {
+    let (file, text) = (path.display().to_string(), e.to_string());
+    if text.contains(&file) {
+        Error::Input(text)
+    } else {
+        Error::Input(format!("{file}: {text}"))
+    }
+}
+
+/// The network that `model.json` (`path`) describes must fit in its weights file (`weights`,
+/// float32 values) before it is allocated: a corrupt model.json claiming 10^12 parameters (or a
+/// truncated weights file) is an error, not an aborted process.
+fn check_network_size(meta: &ModelMeta, path: &Path, weights: &Path) -> Result<()> {
+    let Ok(stored) = std::fs::metadata(weights).map(|m| m.len()) else {
+        return Ok(()); // reading the weights names the problem
+    };
+    let out = meta
+        .obs_dim
+        .checked_add(usize::from(meta.config.learn_reward))
+        .and_then(|d| d.checked_mul(2));
+    let widths: Option<Vec<usize>> = std::iter::once(meta.obs_dim.checked_add(meta.act_dim))
+        .chain(meta.config.hidden.iter().map(|&h| Some(h)))
+        .chain(std::iter::once(out))
+        .collect();
+    let bytes = widths.and_then(|w| {
+        w.windows(2)
+            .try_fold(0u64, |sum, l| {
+                (l[0] as u64)
+                    .checked_add(1)?
+                    .checked_mul(l[1] as u64)
+                    .and_then(|n| sum.checked_add(n))
+            })?
+            .checked_mul(meta.config.ensemble_size as u64)?
+            .checked_mul(4)
+    });
+    match bytes {
+        Some(b) if b <= stored => Ok(()),
+        _ => Err(Error::Input(format!(
+            "{}: describes {} members of hidden widths {:?} (obs_dim {}, act_dim {}), {} of float32 weights, but {} holds {stored} bytes: the weights file is truncated or model.json is corrupt",
+            path.display(),
+            meta.config.ensemble_size,
+            meta.config.hidden,
+            meta.obs_dim,
+            meta.act_dim,
+            bytes.map_or("more bytes than a 64-bit size can count".to_string(), |b| {
+                format!("{b} bytes")
+            }),
+            weights.display()
+        ))),
     }
 }
 
