@@ -73,6 +73,8 @@ pub enum Error {
     },
     #[error("invalid configuration: {0}")]
     Config(String),
+    #[error("parameter `{name}` holds a non-finite value (training diverged); not writing {file}")]
+    NonFinite { file: String, name: String },
 }
 
 /// Result of this crate.

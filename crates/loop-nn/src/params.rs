@@ -84,8 +84,22 @@ impl Params {
         self.entries.iter().map(|(_, v)| v.elem_count()).sum()
     }
 
-    /// Writes all parameters to a safetensors file.
+    /// Writes all parameters to a safetensors file; a parameter holding NaN or ±∞ is an error
+    /// and nothing is written (a diverged network never replaces a good checkpoint).
     pub fn save(&self, path: impl AsRef<Path>) -> Result<()> {
+        for (name, var) in &self.entries {
+            let values = var
+                .as_detached_tensor()
+                .to_dtype(candle_core::DType::F64)?
+                .flatten_all()?
+                .to_vec1::<f64>()?;
+            if values.iter().any(|v| !v.is_finite()) {
+                return Err(crate::Error::NonFinite {
+                    file: path.as_ref().display().to_string(),
+                    name: name.clone(),
+                });
+            }
+        }
         let map: HashMap<String, Tensor> = self
             .entries
             .iter()
@@ -211,4 +225,29 @@ pub(crate) fn trunc_normal(rng: &mut impl Rng, len: usize, std: f32) -> Vec<f32>
             }
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_non_finite_parameter_is_never_saved() {
+        let dir = std::env::temp_dir().join(format!("loop-nn-finite-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("p.safetensors");
+        let mut p = Params::new();
+        let w = Var::from_vec(vec![1f32, 2.0, 3.0], 3, &Device::Cpu).unwrap();
+        p.push("w", w.clone());
+        p.save(&path).unwrap();
+        let good = std::fs::read(&path).unwrap();
+        for bad in [f32::NAN, f32::INFINITY] {
+            w.set(&Tensor::from_vec(vec![1f32, bad, 3.0], 3, &Device::Cpu).unwrap())
+                .unwrap();
+            let err = p.save(&path).unwrap_err().to_string();
+            assert!(err.contains("`w`") && err.contains("non-finite"), "{err}");
+            assert_eq!(std::fs::read(&path).unwrap(), good, "the good file stays");
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }
