@@ -52,8 +52,16 @@ fn flops_per_call(
     cfg.iterations as f64 * iter + propose
 }
 
+/// The largest observation or action dimension `bench plan` accepts (its buffers grow with both).
+pub const MAX_ENV_DIM: usize = 4096;
+
 /// Runs the benchmark and prints `hz`, `ms_per_call`, `gflops` (as JSON with `json`).
 pub fn bench_plan(obs_dim: usize, act_dim: usize, json: bool) -> Result<()> {
+    if obs_dim > MAX_ENV_DIM || act_dim > MAX_ENV_DIM {
+        return Err(Error::Input(format!(
+            "--env-dims {obs_dim},{act_dim}: each dimension must be at most {MAX_ENV_DIM} (Humanoid's observation has 348)"
+        )));
+    }
     let cfg = PlannerConfig::default();
     let model_cfg = ModelConfig::default();
     let hidden = model_cfg.hidden.clone();
