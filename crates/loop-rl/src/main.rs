@@ -151,6 +151,12 @@ fn cmd_offline(command: OfflineCommand) -> anyhow::Result<()> {
                     u.dir.display()
                 );
             }
+            for d in &found.unscored {
+                eprintln!(
+                    "skipped finished run {}: no normalised scores (its dataset records no reference scores and is not a D4RL task)",
+                    d.display()
+                );
+            }
             let (md, csv) = loop_rl::report::offline::table(&found.results);
             print!("{md}");
             if let Some(dir) = &args.out {

@@ -188,6 +188,18 @@ pub fn write_report(
     spec: &ReportSpec,
     out: &Path,
 ) -> Result<(ReportFiles, String)> {
+    // A --reach task that no run has would report nothing for it: a typo, most likely.
+    for (task, _) in &spec.reach {
+        if task != "*" && !runs.iter().any(|r| &r.task == task) {
+            let mut tasks: Vec<&str> = runs.iter().map(|r| r.task.as_str()).collect();
+            tasks.sort_unstable();
+            tasks.dedup();
+            return Err(Error::Input(format!(
+                "--reach {task}=…: no run of task `{task}` among the runs given (their tasks: {})",
+                tasks.join(", ")
+            )));
+        }
+    }
     std::fs::create_dir_all(out).at(out)?;
     // task → label → runs, in name order.
     let mut groups: BTreeMap<&str, BTreeMap<&str, Vec<&RunSeries>>> = BTreeMap::new();

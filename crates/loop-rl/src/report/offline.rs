@@ -61,11 +61,15 @@ pub struct UnfinishedRun {
 pub struct Collected {
     pub results: Vec<OfflineResult>,
     pub unfinished: Vec<UnfinishedRun>,
+    /// Finished runs without normalised scores (their dataset records no reference scores and
+    /// is not a D4RL task): the table cannot show them.
+    pub unscored: Vec<PathBuf>,
 }
 
 enum RunResult {
     Finished(OfflineResult),
     Unfinished(UnfinishedRun),
+    Unscored(PathBuf),
 }
 
 fn read_result(dir: &Path) -> Result<Option<RunResult>> {
@@ -105,6 +109,7 @@ fn read_result(dir: &Path) -> Result<Option<RunResult>> {
     let last = (0..cols[0].len())
         .rev()
         .find_map(|i| Some((cols[0][i]?, cols[1][i]?, cols[2][i]?)));
+    let last_step = cols[0].iter().rev().find_map(|s| *s);
     // The offline loop always evaluates at its final step, so a finished run's last scored row
     // is at run.steps (or beyond it, for a run resumed with a smaller --steps).
     match last {
@@ -118,9 +123,13 @@ fn read_result(dir: &Path) -> Result<Option<RunResult>> {
                 loop_score,
             })))
         }
+        // Evaluated at its last step, but without scores: finished, not unfinished.
+        _ if last_step.is_some_and(|s| s >= steps as f64) => {
+            Ok(Some(RunResult::Unscored(dir.to_path_buf())))
+        }
         _ => Ok(Some(RunResult::Unfinished(UnfinishedRun {
             dir: dir.to_path_buf(),
-            evaluated_at: last.map_or(0, |(step, _, _)| step as u64),
+            evaluated_at: last_step.map_or(0, |step| step as u64),
             steps,
         }))),
     }
@@ -132,23 +141,33 @@ pub fn collect(roots: &[PathBuf]) -> Result<Collected> {
     let mut found = Collected {
         results: Vec::new(),
         unfinished: Vec::new(),
+        unscored: Vec::new(),
     };
     for dir in find_runs(roots)? {
         match read_result(&dir)? {
             Some(RunResult::Finished(r)) => found.results.push(r),
             Some(RunResult::Unfinished(u)) => found.unfinished.push(u),
+            Some(RunResult::Unscored(d)) => found.unscored.push(d),
             None => {}
         }
     }
     if found.results.is_empty() {
         return Err(Error::Input(format!(
-            "no finished loop-crr or loop-plas runs (evaluated at their last step, with eval_score and eval_base_score) under the given directories{}",
+            "no finished loop-crr or loop-plas runs (evaluated at their last step, with eval_score and eval_base_score) under the given directories{}{}",
             if found.unfinished.is_empty() {
                 String::new()
             } else {
                 format!(
                     "; {} unfinished: resume them with `loop-rl train --resume DIR`",
                     found.unfinished.len()
+                )
+            },
+            if found.unscored.is_empty() {
+                String::new()
+            } else {
+                format!(
+                    "; {} finished without normalised scores: their datasets record no reference scores (`loop-rl dataset info` shows them)",
+                    found.unscored.len()
                 )
             }
         )));
@@ -311,6 +330,28 @@ mod tests {
                 ("fresh".to_string(), 0, 2000),
                 ("stopped".to_string(), 1000, 2000)
             ]
+        );
+
+        // A finished run on a dataset without reference scores: finished, without scores.
+        let unscored = tempfile::tempdir().unwrap();
+        let u = unscored.path().join("noref");
+        write_run(&u, 2000, &[]);
+        std::fs::write(
+            u.join("metrics.csv"),
+            "step,eval_return,eval_score,eval_base_score\n1000,1.0,,\n2000,2.0,,\n",
+        )
+        .unwrap();
+        write_run(&unscored.path().join("done"), 2000, &[(2000, 5.0, 4.0)]);
+        let found = collect(&[unscored.path().to_path_buf()]).unwrap();
+        assert_eq!(found.unscored, std::slice::from_ref(&u));
+        assert!(found.unfinished.is_empty(), "{:?}", found.unfinished);
+        std::fs::remove_dir_all(unscored.path().join("done")).unwrap();
+        let err = collect(&[unscored.path().to_path_buf()])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("1 finished without normalised scores") && !err.contains("unfinished"),
+            "{err}"
         );
 
         // Only unfinished runs: an error that says what to do.
