@@ -14,7 +14,7 @@ use loop_nn::{Adam, AdamConfig, Device, InferenceWorkspace, Params, TanhGaussian
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 
-use super::{OfflineAgent, nn};
+use super::{OfflineAgent, finite_loss, nn};
 use crate::buffer::Batch;
 use crate::config::{CrrConfig, TerminalQ};
 use crate::data::TransitionData;
@@ -223,6 +223,7 @@ impl OfflineAgent for CrrAgent {
             .map_err(nn)?
             .sum_all()
             .map_err(nn)?;
+        finite_loss(&q_loss, "CRR critic")?;
         self.critic_opt.backward_step(&q_loss).map_err(nn)?;
 
         // Advantage of the dataset's action over m policy samples, with the updated critics.
@@ -257,6 +258,7 @@ impl OfflineAgent for CrrAgent {
             .map_err(nn)?
             .neg()
             .map_err(nn)?;
+        finite_loss(&pi_loss, "CRR actor")?;
         self.actor_opt.backward_step(&pi_loss).map_err(nn)?;
         self.critics.update_target(self.cfg.tau).map_err(nn)?;
 

@@ -22,7 +22,7 @@ use rand_distr::{Distribution, StandardNormal};
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 
-use super::{OfflineAgent, nn};
+use super::{OfflineAgent, finite_loss, nn};
 use crate::buffer::Batch;
 use crate::config::{PlasConfig, TerminalQ};
 use crate::data::TransitionData;
@@ -295,6 +295,7 @@ impl PlasAgent {
             .and_then(|x| x * -0.5)
             .map_err(nn)?;
         let loss = (&recon_loss + (&kl * self.cfg.kl_weight).map_err(nn)?).map_err(nn)?;
+        finite_loss(&loss, "PLAS VAE")?;
         self.vae_opt.backward_step(&loss).map_err(nn)?;
         let s = &mut self.state.stats;
         s.vae_n += 1;
@@ -337,6 +338,7 @@ impl PlasAgent {
             .and_then(|x| x.mean(1))
             .and_then(|x| x.sum_all())
             .map_err(nn)?;
+        finite_loss(&q_loss, "PLAS critic")?;
         self.critic_opt.backward_step(&q_loss).map_err(nn)?;
 
         // Policy: maximise Q1(s, D(s, π(s))) through the frozen decoder and critics.
@@ -349,6 +351,7 @@ impl PlasAgent {
             .and_then(|q| Ok(q.get(0)?))
             .map_err(nn)?;
         let pi_loss = q1.mean_all().and_then(|x| x.neg()).map_err(nn)?;
+        finite_loss(&pi_loss, "PLAS actor")?;
         self.actor_opt.backward_step(&pi_loss).map_err(nn)?;
 
         self.critics.update_target(self.cfg.tau).map_err(nn)?;

@@ -14,7 +14,7 @@ use rand_distr::{Distribution, StandardNormal};
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 
-use super::{Agent, Transition, nn};
+use super::{Agent, Transition, finite_loss, nn};
 use crate::buffer::{Batch, ReplayBuffer};
 use crate::config::SacConfig;
 use crate::error::Result;
@@ -227,6 +227,7 @@ impl SacAgent {
             .map_err(nn)?
             .sum_all()
             .map_err(nn)?;
+        finite_loss(&q_loss, "SAC critic")?;
         self.critic_opt.backward_step(&q_loss).map_err(nn)?;
 
         // Actor: minimise E[α log π(a|s) − min Q(s, a)], a reparameterised, critics constant.
@@ -241,6 +242,7 @@ impl SacAgent {
             .map_err(nn)?
             .mean_all()
             .map_err(nn)?;
+        finite_loss(&pi_loss, "SAC actor")?;
         self.actor_opt.backward_step(&pi_loss).map_err(nn)?;
 
         // Temperature: minimise −log α · E[log π + target entropy].
@@ -254,6 +256,7 @@ impl SacAgent {
         if self.cfg.learn_alpha {
             let alpha_loss = (self.log_alpha.as_tensor() * -(log_prob_mean + self.target_entropy))
                 .map_err(nn)?;
+            finite_loss(&alpha_loss, "SAC temperature (log α)")?;
             self.alpha_opt.backward_step(&alpha_loss).map_err(nn)?;
         }
         self.critics.update_target(self.cfg.tau).map_err(nn)?;
