@@ -8,7 +8,7 @@ use clap::{Args, Parser, Subcommand};
 use ndarray::{Array1, Array2};
 
 use loop_rl::agents;
-use loop_rl::config::{Config, ConfigBuilder, PRESETS};
+use loop_rl::config::{Config, PRESETS};
 use loop_rl::io::{Npz, read_npy};
 use loop_rl::report::plot;
 use loop_rl::rollout::rollout;
@@ -668,20 +668,28 @@ fn cmd_model(command: ModelCommand) -> anyhow::Result<()> {
 }
 
 fn resolve(args: &ConfigArgs, flags: &[(&str, toml::Value)]) -> anyhow::Result<Config> {
-    let mut builder = ConfigBuilder::new();
-    if let Some(name) = &args.preset {
-        builder = builder.preset(name)?;
-    }
-    if let Some(path) = &args.config {
-        builder = builder.file(path)?;
-    }
-    for (path, value) in flags {
-        builder = builder.set_value(path, value.clone())?;
-    }
-    for assignment in &args.overrides {
-        builder = builder.set(assignment)?;
-    }
-    Ok(builder.build()?)
+    Ok(resolve_noted(args, flags)?.config)
+}
+
+/// The library's resolution of the layers (with the planner preset it chose, if any).
+fn resolve_noted(
+    args: &ConfigArgs,
+    flags: &[(&str, toml::Value)],
+) -> anyhow::Result<train::Resolved> {
+    let layers = train::Layers {
+        preset: args.preset.clone(),
+        file: args.config.clone(),
+        flags: flags
+            .iter()
+            .map(|(k, v)| (k.to_string(), v.clone()))
+            .collect(),
+        overrides: args.overrides.clone(),
+    };
+    Ok(train::resolve(&layers)?)
+}
+
+fn planner_preset_note(name: &str) -> String {
+    format!("planner preset: {name} (pass --preset to choose another)")
 }
 
 fn cmd_train(args: TrainArgs) -> anyhow::Result<()> {
@@ -724,36 +732,14 @@ fn cmd_train(args: TrainArgs) -> anyhow::Result<()> {
             if let Some(seed) = args.seed {
                 flags.push(("run.seed", (seed as i64).into()));
             }
-            let mut config_args = args.config.clone();
             if let Some(path) = &args.dataset {
-                // Absolute, so that `--resume` finds it from any directory.
-                let absolute = std::fs::canonicalize(path).unwrap_or_else(|_| path.clone());
-                flags.push(("offline.dataset", absolute.display().to_string().into()));
-                let meta = dataset_meta(path)?;
-                // The task defaults to the one the dataset records.
-                let env_id = match (&args.env, &meta.env_id) {
-                    (Some(id), _) | (None, Some(id)) => id.clone(),
-                    (None, None) => {
-                        bail!("{} does not record its task; pass --env ID", path.display())
-                    }
-                };
-                if args.env.is_none() {
-                    flags.push(("env.id", env_id.clone().into()));
-                }
-                // LOOP offline without --preset: Table 4's settings for this dataset, else the
-                // generic ARC-offline ones.
-                let algo = args.algo.as_deref().unwrap_or_default();
-                if config_args.preset.is_none()
-                    && loop_rl::config::OFFLINE_LOOP_ALGOS.contains(&algo)
-                {
-                    let kind = meta.kind.as_deref().unwrap_or_default();
-                    let name = loop_rl::config::table4_preset(algo, &env_id, kind)
-                        .unwrap_or_else(|| "arc-offline".into());
-                    println!("planner preset: {name} (pass --preset to choose another)");
-                    config_args.preset = Some(name);
-                }
+                flags.push(("offline.dataset", path.display().to_string().into()));
             }
-            let config = resolve(&config_args, &flags)?;
+            let resolved = resolve_noted(&args.config, &flags)?;
+            if let Some(name) = &resolved.planner_preset {
+                println!("{}", planner_preset_note(name));
+            }
+            let config = resolved.config;
             // Build the task and the agent first: bad input fails before anything is written.
             let env = build_env(&config)?;
             if is_offline(&config) {
@@ -837,16 +823,6 @@ fn cmd_train(args: TrainArgs) -> anyhow::Result<()> {
         std::process::exit(130);
     }
     Ok(())
-}
-
-/// A dataset's metadata (a transitions .npz has none).
-fn dataset_meta(path: &Path) -> anyhow::Result<loop_rl::data::DatasetMeta> {
-    if path.extension().is_some_and(|e| e == "npz")
-        && loop_rl::data::npz::is_transitions_layout(path)?
-    {
-        return Ok(loop_rl::data::DatasetMeta::default());
-    }
-    Ok(loop_rl::data::Dataset::read(path)?.meta)
 }
 
 fn cmd_eval(args: EvalArgs) -> anyhow::Result<()> {
@@ -1021,7 +997,11 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Env(EnvCommand::List) => cmd_env_list(),
         Command::Env(EnvCommand::Rollout(args)) => cmd_env_rollout(args),
         Command::Config(ConfigCommand::Show(args)) => {
-            print!("{}", resolve(&args, &[])?.to_toml());
+            let resolved = resolve_noted(&args, &[])?;
+            if let Some(name) = &resolved.planner_preset {
+                println!("# {}", planner_preset_note(name));
+            }
+            print!("{}", resolved.config.to_toml());
             Ok(())
         }
         Command::Config(ConfigCommand::Presets) => {

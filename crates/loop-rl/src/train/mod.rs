@@ -6,12 +6,14 @@ pub mod offline;
 pub mod online;
 pub mod progress;
 pub mod run_dir;
+pub mod setup;
 pub mod sweep;
 
 pub use eval::{EvalResult, evaluate, evaluate_extras};
 pub use offline::{load_dataset, train_offline};
 pub use online::{Resume, Summary, build_env, train_online};
 pub use run_dir::RunDir;
+pub use setup::{Layers, Resolved, resolve};
 pub use sweep::{SweepGrid, offline_sweep};
 
 use std::sync::atomic::{AtomicBool, Ordering};

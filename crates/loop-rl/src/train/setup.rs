@@ -1,0 +1,134 @@
+//! What a run is before it trains: the resolved config, whichever way the run was described
+//! (preset, config file, dedicated flags, `--set`).
+//!
+//! A LOOP offline run (`loop-crr`, `loop-plas`) without `--preset` plans with Table 4's settings
+//! for its dataset's task and kind, else with `arc-offline`: the preset takes the preset layer, so
+//! the file, the flags and `--set` still override it. The task defaults to the one the dataset
+//! records unless a layer names one. Both hold whether the algorithm and the dataset come from
+//! flags, a config file or `--set`.
+
+use std::path::{Path, PathBuf};
+
+use crate::config::{Config, ConfigBuilder, OFFLINE_ALGOS, OFFLINE_LOOP_ALGOS, table4_preset};
+use crate::data::DatasetMeta;
+use crate::error::{Error, Result};
+
+/// The layers of a config, in the order they apply: defaults ← `preset` ← `file` ← `flags` ←
+/// `overrides`.
+#[derive(Debug, Clone, Default)]
+pub struct Layers {
+    /// `--preset NAME`.
+    pub preset: Option<String>,
+    /// `--config FILE`.
+    pub file: Option<PathBuf>,
+    /// The dedicated flags (`--algo`, `--env`, `--steps`, `--seed`, `--dataset`) as key paths.
+    pub flags: Vec<(String, toml::Value)>,
+    /// `--set key=value`, in order.
+    pub overrides: Vec<String>,
+}
+
+/// A resolved config and the planner preset the library chose for it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Resolved {
+    pub config: Config,
+    /// The preset a LOOP offline run without `--preset` got (Table 4's for its dataset, else
+    /// `arc-offline`).
+    pub planner_preset: Option<String>,
+}
+
+impl Layers {
+    /// The layers over `base`, with `preset` in the preset layer and `env_id` (the dataset's
+    /// task) just below the flags.
+    fn apply(
+        &self,
+        base: ConfigBuilder,
+        preset: Option<&str>,
+        env_id: Option<&str>,
+    ) -> Result<ConfigBuilder> {
+        let mut b = base;
+        if let Some(name) = preset {
+            b = b.preset(name)?;
+        }
+        if let Some(path) = &self.file {
+            b = b.file(path)?;
+        }
+        if let Some(id) = env_id {
+            b = b.set_value("env.id", id)?;
+        }
+        for (path, value) in &self.flags {
+            b = b.set_value(path, value.clone())?;
+        }
+        for assignment in &self.overrides {
+            b = b.set(assignment)?;
+        }
+        Ok(b)
+    }
+}
+
+/// The config the layers describe. For an offline algorithm with a dataset, the dataset's file
+/// is read for its task and kind (the task id is the dataset's unless a layer names one) and its
+/// path is made absolute, so that `--resume` finds it from any directory.
+pub fn resolve(layers: &Layers) -> Result<Resolved> {
+    // A first look without range checks: which algorithm, which dataset, whether a layer names
+    // the task (env.id stays empty when none does).
+    let first = layers
+        .apply(
+            ConfigBuilder::new().set_value("env.id", "")?,
+            layers.preset.as_deref(),
+            None,
+        )?
+        .peek()?;
+    let algo = first.run.algo.as_str();
+    let dataset = first.offline.dataset.clone();
+    if dataset.is_empty() || !OFFLINE_ALGOS.contains(&algo) {
+        // Online runs, and offline ones without a dataset (validation names what is missing).
+        let config = layers
+            .apply(ConfigBuilder::new(), layers.preset.as_deref(), None)?
+            .build()?;
+        return Ok(Resolved {
+            config,
+            planner_preset: None,
+        });
+    }
+    let path = PathBuf::from(&dataset);
+    let meta = dataset_meta(&path)?;
+    let env_id = match (first.env.id.as_str(), &meta.env_id) {
+        ("", Some(id)) => Some(id.clone()),
+        ("", None) => {
+            return Err(Error::Input(format!(
+                "{} does not record its task; pass --env ID (env.id)",
+                path.display()
+            )));
+        }
+        _ => None,
+    };
+    let task = env_id.clone().unwrap_or_else(|| first.env.id.clone());
+    let planner_preset = match &layers.preset {
+        None if OFFLINE_LOOP_ALGOS.contains(&algo) => Some(
+            table4_preset(algo, &task, meta.kind.as_deref().unwrap_or_default())
+                .unwrap_or_else(|| "arc-offline".into()),
+        ),
+        _ => None,
+    };
+    let preset = layers.preset.as_deref().or(planner_preset.as_deref());
+    let absolute = std::fs::canonicalize(&path).unwrap_or(path);
+    let config = layers
+        .apply(ConfigBuilder::new(), preset, env_id.as_deref())?
+        .set_value("offline.dataset", absolute.display().to_string())?
+        .build()?;
+    Ok(Resolved {
+        config,
+        planner_preset,
+    })
+}
+
+/// A dataset's metadata (a transitions `.npz` has none).
+pub fn dataset_meta(path: &Path) -> Result<DatasetMeta> {
+    if path.extension().is_some_and(|e| e == "npz")
+        && crate::data::npz::is_transitions_layout(path)?
+    {
+        return Ok(DatasetMeta::default());
+    }
+    Ok(crate::data::Dataset::read(path)?.meta)
+}
+
