@@ -13,9 +13,7 @@ use loop_rl::io::{Npz, read_npy};
 use loop_rl::report::plot;
 use loop_rl::rollout::rollout;
 use loop_rl::seeding::Seeds;
-use loop_rl::train::{
-    self, Resume, RunDir, build_env, checkpoint, evaluate, evaluate_extras, run_dir, train_online,
-};
+use loop_rl::train::{self, RunDir, build_env, evaluate, evaluate_extras, run_dir, train_online};
 
 /// LOOP — Learning Off-Policy with Online Planning (Sikchi, Zhou, Held; CoRL 2021).
 #[derive(Parser)]
@@ -209,7 +207,7 @@ struct DatasetMakeArgs {
     #[arg(long, default_value_t = 10)]
     reference_episodes: usize,
     /// Seed of the SAC run and of every rollout.
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = 0, value_parser = parse_seed, allow_hyphen_values = true)]
     seed: u64,
     /// Output directory [default: datasets/<task>].
     #[arg(long, value_name = "DIR")]
@@ -330,7 +328,7 @@ fn cmd_dataset_make(args: DatasetMakeArgs) -> anyhow::Result<()> {
         ("env.id", args.env.clone().into()),
         ("run.algo", "sac".into()),
         ("run.steps", (args.sac_steps as i64).into()),
-        ("run.seed", (args.seed as i64).into()),
+        ("run.seed", toml_u64(args.seed)?),
         ("run.eval_every", (args.eval_every as i64).into()),
         ("run.policy_snapshots", true.into()),
     ];
@@ -384,26 +382,25 @@ fn cmd_dataset_make(args: DatasetMakeArgs) -> anyhow::Result<()> {
 /// Trains (or resumes) the SAC run behind `dataset make` in `dir`; an interruption keeps its
 /// checkpoint, and the same command continues it.
 fn train_source(config: &Config, dir: &Path) -> anyhow::Result<()> {
-    let (config, run, resume) = if dir.join("config.toml").exists() {
-        let (run, mut existing) = RunDir::open(dir)?;
-        existing.run.steps = config.run.steps;
-        let resume = match checkpoint::latest(dir) {
-            Ok((checkpoint, state)) => Some(Resume {
-                checkpoint,
-                state,
-                with_buffer: true,
-            }),
-            Err(_) => None,
-        };
-        (existing, run, resume)
+    let start = if dir.join("config.toml").exists() {
+        // The source run's own config, trained to the requested total; a finished one is reused.
+        let (run, _) = RunDir::open(dir)?;
+        if let Some((_, state)) = run.latest_checkpoint()?
+            && state.step >= config.run.steps
+        {
+            return Ok(());
+        }
+        drop(run);
+        train::start_resume(dir, Some(config.run.steps), true)?
     } else {
-        let env = build_env(config)?;
-        (
-            config.clone(),
-            RunDir::create(dir, config, &env.spec().source)?,
-            None,
-        )
+        train::start_new(config.clone(), dir)?
     };
+    let train::Start {
+        config,
+        run,
+        resume,
+        ..
+    } = start;
     let env = build_env(&config)?;
     let mut agent = agents::build(&config, env.as_ref())?;
     drop(env);
@@ -530,7 +527,7 @@ struct EvalArgs {
     #[arg(long)]
     episodes: Option<usize>,
     /// Seed of the first episode (episode k uses seed + k) [default: the run's evaluation seed].
-    #[arg(long)]
+    #[arg(long, value_parser = parse_seed, allow_hyphen_values = true)]
     seed: Option<u64>,
 }
 
@@ -565,7 +562,7 @@ struct TrainArgs {
     #[arg(long)]
     steps: Option<usize>,
     /// Master seed (run.seed).
-    #[arg(long)]
+    #[arg(long, value_parser = parse_seed, allow_hyphen_values = true)]
     seed: Option<u64>,
     /// Run directory [default: runs/<task>/<algo>/<seed>-<timestamp>].
     #[arg(long, value_name = "DIR", conflicts_with = "resume")]
@@ -630,7 +627,7 @@ struct ModelFitArgs {
     #[arg(long, value_name = "DIR")]
     out: PathBuf,
     /// Master seed (run.seed).
-    #[arg(long)]
+    #[arg(long, value_parser = parse_seed, allow_hyphen_values = true)]
     seed: Option<u64>,
     #[command(flatten)]
     config: ConfigArgs,
@@ -651,7 +648,7 @@ fn cmd_model(command: ModelCommand) -> anyhow::Result<()> {
         ModelCommand::Fit(args) => {
             let mut flags: Vec<(&str, toml::Value)> = Vec::new();
             if let Some(seed) = args.seed {
-                flags.push(("run.seed", (seed as i64).into()));
+                flags.push(("run.seed", toml_u64(seed)?));
             }
             let config = resolve(&args.config, &flags)?;
             // SAFETY: no other thread exists yet in this command.
@@ -693,31 +690,13 @@ fn planner_preset_note(name: &str) -> String {
 }
 
 fn cmd_train(args: TrainArgs) -> anyhow::Result<()> {
-    // An offline run's dataset, read once: checked before the run directory is written, then
-    // trained on (a resumed run reads it from its config below).
-    let mut dataset = None;
-    let (config, run, resume) = match &args.resume {
-        Some(dir) => {
-            let (run, mut config) = RunDir::open(dir)?;
-            if let Some(steps) = args.steps {
-                config.run.steps = steps;
-                config.validate()?;
-            }
-            let (checkpoint, state) = checkpoint::latest(dir)?;
-            if state.step >= config.run.steps {
-                bail!(
-                    "{} already reached {} steps; pass --steps N with a larger total to train on",
-                    dir.display(),
-                    state.step
-                );
-            }
-            let resume = Resume {
-                checkpoint,
-                state,
-                with_buffer: !args.no_buffer,
-            };
-            (config, run, Some(resume))
-        }
+    if args.no_buffer && args.resume.is_none() {
+        bail!(
+            "--no-buffer applies to --resume DIR only (the resumed run starts with an empty replay buffer): add --resume DIR or drop --no-buffer"
+        );
+    }
+    let start = match &args.resume {
+        Some(dir) => train::start_resume(dir, args.steps, !args.no_buffer)?,
         None => {
             let mut flags: Vec<(&str, toml::Value)> = Vec::new();
             if let Some(algo) = &args.algo {
@@ -730,7 +709,7 @@ fn cmd_train(args: TrainArgs) -> anyhow::Result<()> {
                 flags.push(("run.steps", (steps as i64).into()));
             }
             if let Some(seed) = args.seed {
-                flags.push(("run.seed", (seed as i64).into()));
+                flags.push(("run.seed", toml_u64(seed)?));
             }
             if let Some(path) = &args.dataset {
                 flags.push(("offline.dataset", path.display().to_string().into()));
@@ -740,24 +719,23 @@ fn cmd_train(args: TrainArgs) -> anyhow::Result<()> {
                 println!("{}", planner_preset_note(name));
             }
             let config = resolved.config;
-            // Build the task and the agent first: bad input fails before anything is written.
-            let env = build_env(&config)?;
-            if is_offline(&config) {
-                let agent = agents::build_offline(&config, env.as_ref())?;
-                let loaded = train::load_dataset(&config)?;
-                agent.check_data(&loaded.0)?;
-                dataset = Some(loaded);
-            } else {
-                agents::build(&config, env.as_ref())?;
-            }
             let out = args
                 .out
                 .clone()
                 .unwrap_or_else(|| run_dir::default_path(&config));
-            let run = RunDir::create(&out, &config, &env.spec().source)?;
-            (config, run, None)
+            train::start_new(config, &out)?
         }
     };
+    if let Some(note) = &start.note {
+        println!("{note}");
+    }
+    let train::Start {
+        config,
+        run,
+        resume,
+        mut dataset,
+        ..
+    } = start;
     set_threads(config.run.threads)?;
     let env = build_env(&config)?;
     let spec = env.spec().clone();
@@ -826,8 +804,14 @@ fn cmd_train(args: TrainArgs) -> anyhow::Result<()> {
 }
 
 fn cmd_eval(args: EvalArgs) -> anyhow::Result<()> {
-    let (_run, config) = RunDir::open(&args.run)?;
-    let (checkpoint, state) = checkpoint::latest(&args.run)?;
+    let (run, config) = RunDir::open(&args.run)?;
+    let Some((checkpoint, state)) = run.latest_checkpoint()? else {
+        bail!(
+            "{} has no checkpoint yet (the run stopped before its first): continue it with `loop-rl train --resume {}`",
+            args.run.display(),
+            args.run.display()
+        );
+    };
     set_threads(config.run.threads)?;
     let mut env = build_env(&config)?;
     let episodes = args.episodes.unwrap_or(config.run.eval_episodes);
@@ -911,7 +895,21 @@ fn install_stop_handler() -> anyhow::Result<()> {
 
 /// Whether the run's algorithm learns from a dataset (the offline loop).
 fn is_offline(config: &Config) -> bool {
-    loop_rl::config::OFFLINE_ALGOS.contains(&config.run.algo.as_str())
+    train::setup::is_offline(config)
+}
+
+/// A seed as a TOML integer (TOML integers are signed 64-bit).
+fn toml_u64(v: u64) -> anyhow::Result<toml::Value> {
+    let v = i64::try_from(v)
+        .map_err(|_| anyhow::anyhow!("--seed {v} is too large: at most {}", i64::MAX))?;
+    Ok(v.into())
+}
+
+/// clap's parser of a seed: a non-negative integer, with an error that says so.
+fn parse_seed(text: &str) -> Result<u64, String> {
+    text.trim().parse::<u64>().map_err(|_| {
+        format!("`{text}` is not a seed: a seed must be a non-negative integer (0, 1, 2, …)")
+    })
 }
 
 /// The numerical kernels run on rayon's global pool: size it once per process.
@@ -1024,7 +1022,27 @@ fn run(cli: Cli) -> anyhow::Result<()> {
 fn main() -> ExitCode {
     // SAFETY: first thing in main, before any other thread exists.
     unsafe { loop_nn::init_threading(None) };
-    match run(Cli::parse()) {
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) if !e.use_stderr() => e.exit(),
+        Err(e) => {
+            // One line, like every other error: clap's message up to its usage text.
+            let text = e.render().to_string();
+            let message: Vec<&str> = text
+                .lines()
+                .map(str::trim)
+                .take_while(|l| !l.starts_with("Usage:") && !l.starts_with("For more information"))
+                .filter(|l| !l.is_empty())
+                .collect();
+            let message = message.join(" ");
+            eprintln!(
+                "error: {} (see --help)",
+                message.trim_start_matches("error: ")
+            );
+            return ExitCode::from(2);
+        }
+    };
+    match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             let chain: Vec<String> = e.chain().map(|c| c.to_string()).collect();

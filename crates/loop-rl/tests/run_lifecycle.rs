@@ -1,8 +1,13 @@
-//! The run lifecycle through the `loop-rl` binary: the offline planner preset whichever way a
-//! run is described (issue 20's first item).
+//! The run lifecycle through the `loop-rl` binary (issue 21's principles, issue 20's first item):
+//! the offline planner preset whichever way a run is described, nothing written before a run can
+//! start, one writer per run directory, checkpoints that belong to their run, non-finite and
+//! out-of-range values rejected naming the key, conflicting options, one-line errors.
+
+mod common;
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
 
 use loop_rl::data::{Dataset, DatasetMeta};
 use loop_rl::{Config, ConfigBuilder};
@@ -22,6 +27,36 @@ fn ok(out: &Output) -> String {
         String::from_utf8_lossy(&out.stderr)
     );
     String::from_utf8(out.stdout.clone()).unwrap()
+}
+
+/// Exit status 2, one `error:` line mentioning each needle, no panic.
+fn assert_user_error(out: &Output, needles: &[&str]) {
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "stderr: {stderr}");
+    assert!(!stderr.contains("panicked"), "panic: {stderr}");
+    let lines: Vec<&str> = stderr
+        .lines()
+        .filter(|l| !l.starts_with("WARNING") && !l.starts_with("warning:"))
+        .collect();
+    assert_eq!(lines.len(), 1, "expected one line, got: {stderr}");
+    assert!(lines[0].starts_with("error: "), "{stderr}");
+    for needle in needles {
+        assert!(lines[0].contains(needle), "`{needle}` not in: {stderr}");
+    }
+}
+
+/// A run that started and then failed: progress lines on stderr, then one `error:` line (the
+/// last), exit status 2, no panic.
+fn assert_run_error(out: &Output, needles: &[&str]) {
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "stderr: {stderr}");
+    assert!(!stderr.contains("panicked"), "panic: {stderr}");
+    assert_eq!(stderr.matches("error:").count(), 1, "{stderr}");
+    let last = stderr.lines().last().unwrap_or_default();
+    assert!(last.starts_with("error: "), "{stderr}");
+    for needle in needles {
+        assert!(last.contains(needle), "`{needle}` not in: {stderr}");
+    }
 }
 
 /// A D4RL-layout `.npz` of `episodes` random Pendulum-shaped episodes of `len` rows (each ending
@@ -290,4 +325,465 @@ fn a_loop_offline_run_plans_with_the_offline_preset_from_a_config_file() {
         planner_of(&parse(&text)),
         planner_of(&preset("arc-offline"))
     );
+}
+
+#[test]
+fn a_start_that_cannot_run_writes_nothing() {
+    let tmp = tempfile::tempdir().unwrap();
+    let one_row = tmp.path().join("one-row.npz");
+    write_dataset(&one_row, "Pendulum-v1", "medium", 1, 1);
+    let timeouts = tmp.path().join("timeouts.npz");
+    write_dataset(&timeouts, "Pendulum-v1", "medium", 6, 1);
+    let d = tmp.path().join("run");
+    let out = d.to_str().unwrap();
+    for (algo, data) in [
+        ("crr", &one_row),
+        ("plas", &timeouts),
+        ("loop-crr", &timeouts),
+        ("loop-plas", &one_row),
+    ] {
+        let mut args = vec![
+            "train",
+            "--algo",
+            algo,
+            "--dataset",
+            data.to_str().unwrap(),
+            "--out",
+            out,
+        ];
+        if algo.ends_with("plas") {
+            args.extend(["--steps", "600000"]);
+        }
+        assert_user_error(&run(&args), &["no Q-learning transitions", "rows"]);
+        assert!(!d.exists(), "{algo}: a failed start writes nothing");
+    }
+    // Sizes are checked against their stated bounds before anything is allocated.
+    for (sets, needles) in [
+        (
+            &["sac.batch_size=10000000000"][..],
+            &["sac.batch_size", "65536"][..],
+        ),
+        (
+            &["sac.actor_hidden=[1000000]"],
+            &["sac.actor_hidden", "8192"],
+        ),
+        (&["sac.buffer_size=1000000000000"], &["sac.buffer_size"]),
+        (&["model.hidden=[4096, 100000]"], &["model.hidden"]),
+        (&["ppo_lag.batch_size=100000000"], &["ppo_lag.batch_size"]),
+        (
+            &["planner.population=100000", "planner.particles=10"],
+            &["rows", "planner.particles"],
+        ),
+    ] {
+        let mut args = vec!["train", "--algo", "sac", "--out", out];
+        for set in sets {
+            args.extend(["--set", set]);
+        }
+        assert_user_error(&run(&args), needles);
+        assert!(!d.exists());
+    }
+    assert_user_error(
+        &run(&["bench", "plan", "--env-dims", "1000000000000,1"]),
+        &["--env-dims", "at most 4096"],
+    );
+}
+
+/// `train --out DIR` with the random agent on Pendulum (fast), more `extra` flags.
+fn train_cmd(dir: &Path, extra: &[&str]) -> Command {
+    let mut c = bin();
+    c.args(["train", "--out", dir.to_str().unwrap()])
+        .args(["--set", "run.eval_episodes=1", "--set", "run.threads=1"])
+        .args(extra)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped());
+    c
+}
+
+fn wait_for(what: &str, mut cond: impl FnMut() -> bool, child: &mut Child) {
+    let start = Instant::now();
+    while !cond() {
+        if let Some(status) = child.try_wait().unwrap() {
+            panic!("the run ended ({status}) before {what}");
+        }
+        assert!(start.elapsed() < Duration::from_secs(120), "no {what}");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+fn latest_step(dir: &Path) -> usize {
+    let (_, state) = loop_rl::train::checkpoint::latest(dir).unwrap();
+    state.step
+}
+
+#[test]
+fn one_process_writes_a_run_and_a_killed_ones_lock_does_not_block_its_resume() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path().join("run");
+    let ds = d.to_str().unwrap();
+    let long = [
+        "--steps",
+        "100000000",
+        "--set",
+        "run.checkpoint_every=20000",
+        "--set",
+        "run.eval_every=10000",
+    ];
+    let mut a = train_cmd(&d, &long).spawn().unwrap();
+    wait_for(
+        "a checkpoint",
+        || d.join("checkpoints/latest").exists(),
+        &mut a,
+    );
+    // While it runs, nobody else writes the directory.
+    let busy = [
+        "in use by another loop-rl process",
+        &format!("pid {}", a.id()),
+    ];
+    assert_user_error(&train_cmd(&d, &long).output().unwrap(), &busy);
+    assert_user_error(
+        &run(&["train", "--resume", ds, "--steps", "200000000"]),
+        &busy,
+    );
+    a.kill().unwrap();
+    a.wait().unwrap();
+    // The kernel dropped the dead process's lock: the run resumes from its checkpoint.
+    let at = latest_step(&d);
+    let total = (at + 1000).to_string();
+    ok(&run(&["train", "--resume", ds, "--steps", &total]));
+    assert_eq!(latest_step(&d), at + 1000);
+}
+
+#[test]
+fn two_starts_at_the_same_moment_give_one_run() {
+    let tmp = tempfile::tempdir().unwrap();
+    for k in 0..4 {
+        let d = tmp.path().join(format!("run{k}"));
+        let args = ["--steps", "300", "--set", "run.eval_every=100"];
+        let a = train_cmd(&d, &args).spawn().unwrap();
+        let b = train_cmd(&d, &args).spawn().unwrap();
+        let outs = [a.wait_with_output().unwrap(), b.wait_with_output().unwrap()];
+        let wins = outs.iter().filter(|o| o.status.success()).count();
+        assert_eq!(wins, 1, "exactly one of two simultaneous starts trains");
+        let lost = outs.iter().find(|o| !o.status.success()).unwrap();
+        let err = String::from_utf8_lossy(&lost.stderr);
+        assert!(
+            err.contains("in use by another loop-rl process")
+                || err.contains("already holds a run"),
+            "{err}"
+        );
+        let rows = common::metrics(&d);
+        let steps: Vec<f64> = rows.iter().map(|r| r["step"]).collect();
+        assert_eq!(steps, [100.0, 200.0, 300.0], "one writer's rows only");
+    }
+}
+
+#[test]
+fn a_run_killed_before_its_first_checkpoint_restarts() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path().join("run");
+    let ds = d.to_str().unwrap();
+    let long = [
+        "--steps",
+        "100000000",
+        "--set",
+        "run.checkpoint_every=100000000",
+        "--set",
+        "run.eval_every=300",
+    ];
+    let rows = || {
+        std::fs::read_to_string(d.join("metrics.csv"))
+            .map(|t| t.lines().count().saturating_sub(1))
+            .unwrap_or(0)
+    };
+    let modified = || {
+        std::fs::metadata(d.join("metrics.csv"))
+            .and_then(|m| m.modified())
+            .ok()
+    };
+    for _ in 0..2 {
+        // The same command, twice: the second start takes over the unstarted run.
+        let before = modified();
+        let mut a = train_cmd(&d, &long).spawn().unwrap();
+        wait_for(
+            "an evaluation row",
+            || rows() > 0 && modified() != before,
+            &mut a,
+        );
+        a.kill().unwrap();
+        a.wait().unwrap();
+        assert!(!d.join("checkpoints/latest").exists());
+    }
+    // Another config into the same directory is still refused.
+    assert_user_error(
+        &train_cmd(&d, &["--steps", "5"]).output().unwrap(),
+        &["already holds a run", "--resume"],
+    );
+    // --resume starts it from step 0 and gives the uninterrupted run's metrics.
+    let out = run(&["train", "--resume", ds, "--steps", "600"]);
+    assert!(ok(&out).contains("stopped before its first checkpoint: starting it from step 0"));
+    let fresh = tmp.path().join("fresh");
+    let status = train_cmd(
+        &fresh,
+        &[
+            "--steps",
+            "600",
+            "--set",
+            "run.checkpoint_every=100000000",
+            "--set",
+            "run.eval_every=300",
+        ],
+    )
+    .status()
+    .unwrap();
+    assert!(status.success());
+    assert_eq!(common::seeded_metrics(&d), common::seeded_metrics(&fresh));
+    // `eval` of a run without a checkpoint says what to do.
+    let never = tmp.path().join("never");
+    let mut a = train_cmd(&never, &long).spawn().unwrap();
+    wait_for("the config", || never.join("config.toml").exists(), &mut a);
+    a.kill().unwrap();
+    a.wait().unwrap();
+    assert_user_error(
+        &run(&["eval", "--run", never.to_str().unwrap()]),
+        &["has no checkpoint yet", "--resume"],
+    );
+}
+
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for entry in std::fs::read_dir(from).unwrap() {
+        let entry = entry.unwrap();
+        let dest = to.join(entry.file_name());
+        if entry.file_type().unwrap().is_dir() {
+            copy_dir(&entry.path(), &dest);
+        } else {
+            std::fs::copy(entry.path(), dest).unwrap();
+        }
+    }
+}
+
+#[test]
+fn a_checkpoint_belongs_to_its_run() {
+    let tmp = tempfile::tempdir().unwrap();
+    let short = |seed: &'static str, algo: &'static str| {
+        vec![
+            "--steps",
+            "400",
+            "--seed",
+            seed,
+            "--algo",
+            algo,
+            "--set",
+            "run.eval_every=200",
+            "--set",
+            "sac.start_steps=1000",
+            "--set",
+            "sac.actor_hidden=[8]",
+            "--set",
+            "sac.critic_hidden=[8]",
+        ]
+    };
+    let make = |name: &str, args: &[&str]| {
+        let d = tmp.path().join(name);
+        assert!(train_cmd(&d, args).status().unwrap().success());
+        d
+    };
+    let a = make("a", &short("0", "sac"));
+    let twin = make("twin", &short("0", "sac"));
+    let seed1 = make("seed1", &short("1", "sac"));
+    let random = make("random", &short("0", "random"));
+    let cases = [
+        (&seed1, "seed 1"),
+        (&random, "random on Pendulum-v1 with seed 0"),
+        (&twin, "another config.toml"),
+    ];
+    for (other, needle) in cases {
+        let victim = tmp.path().join(format!(
+            "victim-{}",
+            other.file_name().unwrap().to_string_lossy()
+        ));
+        copy_dir(&a, &victim);
+        std::fs::remove_dir_all(victim.join("checkpoints")).unwrap();
+        copy_dir(&other.join("checkpoints"), &victim.join("checkpoints"));
+        let v = victim.to_str().unwrap();
+        assert_user_error(
+            &run(&["train", "--resume", v, "--steps", "600"]),
+            &["belongs to another run", needle],
+        );
+        assert_user_error(&run(&["eval", "--run", v]), &["belongs to another run"]);
+    }
+    // `latest` names a checkpoint directory of this run, nothing else.
+    let ad = a.to_str().unwrap();
+    let latest = a.join("checkpoints/latest");
+    let good = std::fs::read_to_string(&latest).unwrap();
+    for bad in ["../../seed1/checkpoints/step-000000400", "/tmp", "step-x"] {
+        std::fs::write(&latest, bad).unwrap();
+        assert_user_error(
+            &run(&["train", "--resume", ad, "--steps", "600"]),
+            &["not a checkpoint directory of this run"],
+        );
+    }
+    std::os::unix::fs::symlink(
+        seed1.join("checkpoints").join(good.trim()),
+        a.join("checkpoints/step-000000999"),
+    )
+    .unwrap();
+    std::fs::write(&latest, "step-000000999").unwrap();
+    assert_user_error(
+        &run(&["eval", "--run", ad]),
+        &["not a checkpoint directory of this run"],
+    );
+    std::fs::remove_file(a.join("checkpoints/step-000000999")).unwrap();
+    std::fs::write(&latest, &good).unwrap();
+    ok(&run(&["train", "--resume", ad, "--steps", "600"]));
+}
+
+#[test]
+fn non_finite_and_out_of_range_values_are_rejected_naming_the_key() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path().join("run");
+    let out = d.to_str().unwrap();
+    for (set, key) in [
+        ("sac.init_log_alpha=nan", "sac.init_log_alpha"),
+        ("sac.init_log_alpha=1000", "sac.init_log_alpha"),
+        ("sac.target_entropy_scale=nan", "sac.target_entropy_scale"),
+        ("safe.cost_threshold=nan", "safe.cost_threshold"),
+        ("safe.cost_threshold=-1", "safe.cost_threshold"),
+        ("planner.temperature=inf", "planner.temperature"),
+        ("sac.actor_lr=-inf", "sac.actor_lr"),
+        (
+            "model.weight_decay=[0.0, nan, 0.0, 0.0, 0.0]",
+            "model.weight_decay",
+        ),
+        ("ppo_lag.cost_limit=nan", "ppo_lag.cost_limit"),
+        ("run.seed=-1", "must be a non-negative integer"),
+        ("sac.actor_hidden=[-3]", "sac.actor_hidden"),
+    ] {
+        assert_user_error(
+            &run(&["train", "--algo", "sac", "--out", out, "--set", set]),
+            &[key],
+        );
+        assert!(!d.exists());
+    }
+    let file = tmp.path().join("c.toml");
+    std::fs::write(&file, "[sac]\ninit_log_alpha = nan\n").unwrap();
+    assert_user_error(
+        &run(&["config", "show", "--config", file.to_str().unwrap()]),
+        &["sac.init_log_alpha = NaN is not a finite number"],
+    );
+}
+
+#[test]
+fn a_diverging_learner_stops_naming_the_network_and_writes_no_checkpoint() {
+    let tmp = tempfile::tempdir().unwrap();
+    // Rewards of 1e30: the critic's squared TD error overflows at the first step.
+    let data = tmp.path().join("huge.npz");
+    write_dataset(&data, "Pendulum-v1", "medium", 2, 50);
+    let mut ds = Dataset::read(&data).unwrap();
+    ds.rewards.iter_mut().for_each(|r| *r = 1e30);
+    ds.write(&data).unwrap();
+    let d = tmp.path().join("run");
+    let out = run(&[
+        "train",
+        "--algo",
+        "crr",
+        "--dataset",
+        data.to_str().unwrap(),
+        "--out",
+        d.to_str().unwrap(),
+        "--steps",
+        "10",
+        "--set",
+        "crr.actor_hidden=[8]",
+        "--set",
+        "crr.critic_hidden=[8]",
+    ]);
+    assert_run_error(
+        &out,
+        &[
+            "training stopped at step 1",
+            "CRR critic loss is inf",
+            "no checkpoint was written",
+        ],
+    );
+    assert!(!d.join("checkpoints/latest").exists());
+}
+
+#[test]
+fn conflicting_options_are_errors() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = tmp.path().join("pendulum-medium-v1.npz");
+    write_dataset(&data, "Pendulum-v1", "medium", 2, 20);
+    let d = tmp.path().join("run");
+    let out = d.to_str().unwrap();
+    for algo in ["sac", "loop-sac", "random"] {
+        assert_user_error(
+            &run(&[
+                "train",
+                "--algo",
+                algo,
+                "--dataset",
+                data.to_str().unwrap(),
+                "--out",
+                out,
+            ]),
+            &[
+                &format!("run.algo = `{algo}` learns online"),
+                "drop --dataset",
+            ],
+        );
+    }
+    assert!(!d.exists());
+    assert_user_error(&run(&["train", "--no-buffer", "--out", out]), &["--resume"]);
+    assert!(!d.exists());
+    // report --reach naming a task that no run has.
+    assert!(
+        train_cmd(&d, &["--steps", "200", "--set", "run.eval_every=100"])
+            .status()
+            .unwrap()
+            .success()
+    );
+    assert_user_error(
+        &run(&[
+            "report",
+            out,
+            "--out",
+            tmp.path().join("report").to_str().unwrap(),
+            "--reach",
+            "Hopper-v5=1000",
+        ]),
+        &["no run of task `Hopper-v5`", "Pendulum-v1"],
+    );
+}
+
+#[test]
+fn errors_say_what_is_wrong_in_one_line() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path().join("run");
+    let ds = d.to_str().unwrap();
+    for args in [
+        vec!["train", "--seed", "-1", "--out", ds],
+        vec!["train", "--seed", "x", "--out", ds],
+        vec!["eval", "--run", ds, "--seed", "-1"],
+        vec![
+            "model", "fit", "--data", "x.npz", "--out", ds, "--seed", "-2",
+        ],
+    ] {
+        assert_user_error(&run(&args), &["must be a non-negative integer"]);
+    }
+    assert!(!d.exists());
+    assert!(
+        train_cmd(&d, &["--steps", "200", "--set", "run.eval_every=100"])
+            .status()
+            .unwrap()
+            .success()
+    );
+    // A run whose config.toml is not valid TOML: one line, naming the file.
+    std::fs::write(d.join("config.toml"), "[run\nalgo = \n\"x\"\n").unwrap();
+    for args in [
+        vec!["train", "--resume", ds, "--steps", "400"],
+        vec!["eval", "--run", ds],
+    ] {
+        assert_user_error(&run(&args), &["config.toml", "not TOML"]);
+    }
 }

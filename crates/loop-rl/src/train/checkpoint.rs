@@ -39,6 +39,19 @@ pub struct LoopState {
     pub finished_costs: Vec<f64>,
     #[serde(default)]
     pub cost_since_eval: f64,
+    /// The run this checkpoint belongs to (absent in checkpoints of older versions).
+    #[serde(default)]
+    pub run: Option<RunIdentity>,
+}
+
+/// Who a run is: a checkpoint records it, and a run refuses another run's checkpoint.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct RunIdentity {
+    pub algo: String,
+    pub env_id: String,
+    pub seed: u64,
+    /// FNV-1a of the run's `config.toml` (which holds a per-run id, so two runs never share it).
+    pub config_hash: String,
 }
 
 pub const LATEST: &str = "latest";
@@ -126,7 +139,19 @@ pub fn latest(run: &Path) -> Result<(PathBuf, LoopState)> {
             pointer.display()
         ))
     })?;
-    let dir = checkpoints.join(name.trim());
+    let name = name.trim();
+    // `latest` names a checkpoint of this run: `step-<N>`, a directory inside checkpoints/.
+    let valid = name
+        .strip_prefix("step-")
+        .is_some_and(|n| !n.is_empty() && n.bytes().all(|b| b.is_ascii_digit()));
+    let dir = checkpoints.join(name);
+    if !valid || !std::fs::symlink_metadata(&dir).is_ok_and(|m| m.is_dir()) {
+        return Err(Error::Input(format!(
+            "{} names `{name}`, which is not a checkpoint directory of this run (expected step-<N> inside {}); the checkpoint pointer is damaged",
+            pointer.display(),
+            checkpoints.display()
+        )));
+    }
     let file = dir.join("loop.json");
     let text = std::fs::read_to_string(&file).at(&file)?;
     let state: LoopState = serde_json::from_str(&text)

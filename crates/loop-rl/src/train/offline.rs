@@ -6,15 +6,15 @@
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
-use super::checkpoint::{self, LoopState};
+use super::checkpoint::LoopState;
 use super::eval::evaluate;
-use super::online::{Resume, Summary, build_env};
+use super::online::{Resume, Summary, at_step, build_env};
 use super::progress::Progress;
 use super::run_dir::RunDir;
 use crate::agents::OfflineAgent;
 use crate::config::Config;
 use crate::data::{NextObs, ReferenceScores, TransitionData, normalised_score};
-use crate::error::{IoContext, Result};
+use crate::error::{Error, IoContext, Result};
 use crate::report::{MetricsWriter, Row};
 use crate::seeding::Seeds;
 
@@ -37,7 +37,17 @@ pub fn load_dataset(config: &Config) -> Result<(TransitionData, Option<Reference
         return Ok((TransitionData::read(path)?, None));
     }
     let dataset = crate::data::Dataset::read(path)?;
-    Ok((dataset.qlearning(next), dataset.reference_scores()))
+    let data = dataset.qlearning(next);
+    if data.is_empty() {
+        let info = dataset.info();
+        return Err(Error::Input(format!(
+            "{}: no Q-learning transitions in its {} rows ({} of them timeouts): the last row and every timeout row are left out (as D4RL's qlearning_dataset does), and an offline learner needs at least one transition; use a dataset with more steps per episode",
+            path.display(),
+            info.rows,
+            info.timeouts
+        )));
+    }
+    Ok((data, dataset.reference_scores()))
 }
 
 /// Trains `agent` on `data` to `config.run.steps` gradient steps, logging into `run`.
@@ -113,23 +123,27 @@ pub fn train_offline(
     let save = |state: &mut LoopState, agent: &dyn OfflineAgent, metrics: &MetricsWriter| {
         state.metrics_rows = metrics.rows();
         state.wall_s = wall_before + start.elapsed().as_secs_f64();
-        checkpoint::write(&run.checkpoints(), state, |dir| agent.save(dir))
+        run.write_checkpoint(state, |dir| agent.save(dir))
     };
     if state.step == 0 {
         // LOOP offline fits its ensemble here; the checkpoint keeps it if the run is stopped.
-        if let Some(line) = agent.prepare(data)? {
+        if let Some(line) = agent.prepare(data).map_err(|e| at_step(e, 0, run))? {
             progress.line(&line);
-            summary.checkpoint = Some(save(&mut state, agent, &metrics)?);
+            summary.checkpoint =
+                Some(save(&mut state, agent, &metrics).map_err(|e| at_step(e, 0, run))?);
         }
     }
     while state.step < config.run.steps {
         if stop.load(Ordering::SeqCst) {
             summary.interrupted = true;
-            summary.checkpoint = Some(save(&mut state, agent, &metrics)?);
+            summary.checkpoint =
+                Some(save(&mut state, agent, &metrics).map_err(|e| at_step(e, state.step, run))?);
             break;
         }
         let t0 = Instant::now();
-        agent.update(data)?;
+        agent
+            .update(data)
+            .map_err(|e| at_step(e, state.step + 1, run))?;
         update_time += t0.elapsed().as_secs_f64();
         state.step += 1;
         state.steps_since_eval += 1;
@@ -179,7 +193,8 @@ pub fn train_offline(
             update_time = 0.0;
         }
         if step % config.run.checkpoint_every == 0 || step == config.run.steps {
-            summary.checkpoint = Some(save(&mut state, agent, &metrics)?);
+            summary.checkpoint =
+                Some(save(&mut state, agent, &metrics).map_err(|e| at_step(e, state.step, run))?);
         }
         progress.tick(step);
     }

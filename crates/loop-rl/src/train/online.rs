@@ -14,7 +14,7 @@ use super::progress::Progress;
 use super::run_dir::RunDir;
 use crate::agents::{Agent, Transition};
 use crate::config::Config;
-use crate::error::{IoContext, Result};
+use crate::error::{Error, IoContext, Result};
 use crate::report::{MetricsWriter, Row};
 use crate::seeding::Seeds;
 
@@ -72,6 +72,20 @@ pub fn build_env(config: &Config) -> Result<Box<dyn Env>> {
     } else {
         env
     })
+}
+
+/// An error of the agent (or of writing its checkpoint) during training: with the step, and
+/// the checkpoint that stays the run's latest (nothing is written after the error).
+pub(super) fn at_step(e: Error, step: usize, run: &RunDir) -> Error {
+    let kept = match run.latest_checkpoint() {
+        Ok(Some((dir, _))) => format!(
+            "the last good checkpoint, {}, is kept (`loop-rl train --resume {}` continues from it)",
+            dir.display(),
+            run.path.display()
+        ),
+        _ => "no checkpoint was written".into(),
+    };
+    Error::Input(format!("training stopped at step {step}: {e}; {kept}"))
 }
 
 /// Trains `agent` until `config.run.steps` environment steps, logging into `run`; from a
@@ -156,28 +170,33 @@ pub fn train_online(
     let save = |state: &mut LoopState, agent: &dyn Agent, metrics: &MetricsWriter| {
         state.metrics_rows = metrics.rows();
         state.wall_s = wall_before + start.elapsed().as_secs_f64();
-        checkpoint::write(&run.checkpoints(), state, |dir| agent.save(dir, true))
+        run.write_checkpoint(state, |dir| agent.save(dir, true))
     };
 
     while state.step < config.run.steps {
         if stop.load(Ordering::SeqCst) {
             summary.interrupted = true;
-            summary.checkpoint = Some(save(&mut state, agent, &metrics)?);
+            summary.checkpoint =
+                Some(save(&mut state, agent, &metrics).map_err(|e| at_step(e, state.step, run))?);
             break;
         }
         let t0 = Instant::now();
         let new_episode = state.episode_actions.is_empty();
-        agent.act(&obs, state.step, new_episode, &mut action)?;
+        agent
+            .act(&obs, state.step, new_episode, &mut action)
+            .map_err(|e| at_step(e, state.step + 1, run))?;
         let out = env.step(&action);
-        agent.observe(&Transition {
-            obs: &obs,
-            action: &action,
-            reward: out.reward,
-            cost: out.cost,
-            next_obs: &out.obs,
-            terminated: out.terminated,
-            truncated: out.truncated,
-        })?;
+        agent
+            .observe(&Transition {
+                obs: &obs,
+                action: &action,
+                reward: out.reward,
+                cost: out.cost,
+                next_obs: &out.obs,
+                terminated: out.terminated,
+                truncated: out.truncated,
+            })
+            .map_err(|e| at_step(e, state.step + 1, run))?;
         state.episode_return += out.reward;
         state.episode_cost += out.cost;
         state.cost_since_eval += out.cost;
@@ -264,7 +283,8 @@ pub fn train_online(
             train_time = 0.0;
         }
         if step % config.run.checkpoint_every == 0 || step == config.run.steps {
-            summary.checkpoint = Some(save(&mut state, agent, &metrics)?);
+            summary.checkpoint =
+                Some(save(&mut state, agent, &metrics).map_err(|e| at_step(e, state.step, run))?);
         }
         progress.tick(step);
     }

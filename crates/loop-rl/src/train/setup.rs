@@ -1,5 +1,6 @@
 //! What a run is before it trains: the resolved config, whichever way the run was described
-//! (preset, config file, dedicated flags, `--set`).
+//! (preset, config file, dedicated flags, `--set`), and the checks that every start passes
+//! before anything is written.
 //!
 //! A LOOP offline run (`loop-crr`, `loop-plas`) without `--preset` plans with Table 4's settings
 //! for its dataset's task and kind, else with `arc-offline`: the preset takes the preset layer, so
@@ -9,8 +10,11 @@
 
 use std::path::{Path, PathBuf};
 
+use super::online::{Resume, build_env};
+use super::run_dir::RunDir;
+use crate::agents;
 use crate::config::{Config, ConfigBuilder, OFFLINE_ALGOS, OFFLINE_LOOP_ALGOS, table4_preset};
-use crate::data::DatasetMeta;
+use crate::data::{DatasetMeta, ReferenceScores, TransitionData};
 use crate::error::{Error, Result};
 
 /// The layers of a config, in the order they apply: defaults ← `preset` ← `file` ← `flags` ←
@@ -132,3 +136,103 @@ pub fn dataset_meta(path: &Path) -> Result<DatasetMeta> {
     Ok(crate::data::Dataset::read(path)?.meta)
 }
 
+/// A run that can train: its config, its locked directory, where it starts, and an offline run's
+/// dataset.
+pub struct Start {
+    pub config: Config,
+    pub run: RunDir,
+    /// `None`: from step 0.
+    pub resume: Option<Resume>,
+    pub dataset: Option<(TransitionData, Option<ReferenceScores>)>,
+    /// A line for the user about how it starts (e.g. a resumed run that had no checkpoint yet).
+    pub note: Option<String>,
+}
+
+/// Whether the run's algorithm learns from a dataset (the offline loop).
+pub fn is_offline(config: &Config) -> bool {
+    OFFLINE_ALGOS.contains(&config.run.algo.as_str())
+}
+
+/// Checks that a run of `config` can start: the task builds, the agent builds for it, an offline
+/// run's dataset reads, has Q-learning transitions and fits the task. Returns the dataset.
+pub fn check_can_start(
+    config: &Config,
+) -> Result<Option<(TransitionData, Option<ReferenceScores>)>> {
+    let env = build_env(config)?;
+    if is_offline(config) {
+        let agent = agents::build_offline(config, env.as_ref())?;
+        let loaded = super::load_dataset(config)?;
+        agent.check_data(&loaded.0)?;
+        Ok(Some(loaded))
+    } else {
+        agents::build(config, env.as_ref())?;
+        Ok(None)
+    }
+}
+
+/// A new run of `config` in `out`: everything is checked before the directory is made, which
+/// is then locked for this process. An `out` that holds a run which never wrote a checkpoint with
+/// the same config (a start that failed or was killed) is started again from step 0.
+pub fn start_new(config: Config, out: &Path) -> Result<Start> {
+    let dataset = check_can_start(&config)?;
+    let source = build_env(&config)?.spec().source.clone();
+    let run = RunDir::create(out, &config, &source)?;
+    Ok(Start {
+        config,
+        run,
+        resume: None,
+        dataset,
+        note: None,
+    })
+}
+
+/// Continues the run in `dir` with its own config (`steps`: a new total), from its latest
+/// checkpoint, or from step 0 when it stopped before its first.
+pub fn start_resume(dir: &Path, steps: Option<usize>, with_buffer: bool) -> Result<Start> {
+    let (run, mut config) = RunDir::open_locked(dir)?;
+    if !with_buffer && is_offline(&config) {
+        return Err(Error::Input(format!(
+            "--no-buffer: {} is an offline {} run, which has no replay buffer; drop --no-buffer",
+            dir.display(),
+            config.run.algo
+        )));
+    }
+    if let Some(steps) = steps {
+        config.run.steps = steps;
+        config.validate()?;
+    }
+    let dataset = check_can_start(&config)?;
+    let (resume, note) = match run.latest_checkpoint()? {
+        Some((checkpoint, state)) => {
+            if state.step >= config.run.steps {
+                return Err(Error::Input(format!(
+                    "{} already reached {} steps; pass --steps N with a larger total to train on",
+                    dir.display(),
+                    state.step
+                )));
+            }
+            (
+                Some(Resume {
+                    checkpoint,
+                    state,
+                    with_buffer,
+                }),
+                None,
+            )
+        }
+        None => (
+            None,
+            Some(format!(
+                "{} stopped before its first checkpoint: starting it from step 0",
+                dir.display()
+            )),
+        ),
+    };
+    Ok(Start {
+        config,
+        run,
+        resume,
+        dataset,
+        note,
+    })
+}
