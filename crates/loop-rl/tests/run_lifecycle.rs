@@ -787,3 +787,91 @@ fn errors_say_what_is_wrong_in_one_line() {
         assert_user_error(&run(&args), &["config.toml", "not TOML"]);
     }
 }
+
+/// Wraps an offline learner and fails its `at`-th update, as a diverging loss does.
+struct DivergeAt {
+    inner: Box<dyn loop_rl::agents::OfflineAgent>,
+    updates: usize,
+    at: usize,
+}
+
+impl loop_rl::agents::OfflineAgent for DivergeAt {
+    fn metric_columns(&self) -> Vec<&'static str> {
+        self.inner.metric_columns()
+    }
+    fn check_data(&self, data: &loop_rl::data::TransitionData) -> loop_rl::Result<()> {
+        self.inner.check_data(data)
+    }
+    fn update(&mut self, data: &loop_rl::data::TransitionData) -> loop_rl::Result<()> {
+        self.updates += 1;
+        if self.updates == self.at {
+            return Err(loop_rl::Error::Input("the test critic loss is NaN".into()));
+        }
+        self.inner.update(data)
+    }
+    fn act_eval(&mut self, obs: &[f64], new: bool, action: &mut [f32]) -> loop_rl::Result<()> {
+        self.inner.act_eval(obs, new, action)
+    }
+    fn take_metrics(&mut self) -> loop_rl::report::Row {
+        self.inner.take_metrics()
+    }
+    fn save(&self, dir: &Path) -> loop_rl::Result<()> {
+        self.inner.save(dir)
+    }
+    fn load(&mut self, dir: &Path) -> loop_rl::Result<()> {
+        self.inner.load(dir)
+    }
+}
+
+#[test]
+fn a_training_error_keeps_the_last_good_checkpoint() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = tmp.path().join("pendulum-medium-v1.npz");
+    write_dataset(&data, "Pendulum-v1", "medium", 2, 50);
+    let config = ConfigBuilder::new()
+        .set("run.algo=crr")
+        .unwrap()
+        .set(&format!("offline.dataset={}", data.display()))
+        .unwrap()
+        .set("run.steps=20")
+        .unwrap()
+        .set("run.checkpoint_every=5")
+        .unwrap()
+        .set("run.eval_every=1000")
+        .unwrap()
+        .set("crr.actor_hidden=[8]")
+        .unwrap()
+        .set("crr.critic_hidden=[8]")
+        .unwrap()
+        .build()
+        .unwrap();
+    let env = loop_rl::train::build_env(&config).unwrap();
+    let mut agent = DivergeAt {
+        inner: loop_rl::agents::build_offline(&config, env.as_ref()).unwrap(),
+        updates: 0,
+        at: 7,
+    };
+    let (transitions, refs) = loop_rl::train::load_dataset(&config).unwrap();
+    let dir = tmp.path().join("run");
+    let run = loop_rl::train::RunDir::create(&dir, &config, "test").unwrap();
+    let stop = std::sync::atomic::AtomicBool::new(false);
+    let err = loop_rl::train::train_offline(
+        &config,
+        &mut agent,
+        &transitions,
+        refs.as_ref(),
+        &run,
+        None,
+        &stop,
+    )
+    .err()
+    .unwrap()
+    .to_string();
+    assert!(
+        err.starts_with("training stopped at step 7: the test critic loss is NaN")
+            && err.contains("the last good checkpoint")
+            && err.contains("step-000000005"),
+        "{err}"
+    );
+    assert_eq!(latest_step(&dir), 5);
+}
