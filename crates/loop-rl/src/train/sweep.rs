@@ -12,7 +12,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use super::eval::evaluate;
 use super::online::build_env;
-use super::{RunDir, checkpoint, load_dataset};
+use super::{RunDir, load_dataset};
 use crate::agents::{LoopOfflineAgent, OfflineAgent, build_loop_offline};
 use crate::config::{Config, OFFLINE_LOOP_ALGOS};
 use crate::data::{ReferenceScores, normalised_score};
@@ -205,7 +205,7 @@ pub fn offline_sweep(
             "offline sweep: --episodes must be at least 1".into(),
         ));
     }
-    let (_, config) = RunDir::open(run)?;
+    let (run_dir, config) = RunDir::open(run)?;
     if !OFFLINE_LOOP_ALGOS.contains(&config.run.algo.as_str()) {
         return Err(Error::Input(format!(
             "{} is a `{}` run; the sweep plans with a LOOP offline run (train --algo loop-crr or loop-plas)",
@@ -213,7 +213,14 @@ pub fn offline_sweep(
             config.run.algo
         )));
     }
-    let (ckpt, state) = checkpoint::latest(run)?;
+    // The run's own checkpoint (another run's is refused).
+    let Some((ckpt, state)) = run_dir.latest_checkpoint()? else {
+        return Err(Error::Input(format!(
+            "{} has no checkpoint yet: finish it with `loop-rl train --resume {}` first",
+            run.display(),
+            run.display()
+        )));
+    };
     let mut env = build_env(&config)?;
     let mut agent: LoopOfflineAgent = build_loop_offline(&config, env.as_ref())?;
     agent.load(&ckpt)?;
