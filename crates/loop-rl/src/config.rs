@@ -1132,6 +1132,8 @@ pub const FLOAT_BOUNDS: &[(&str, f64, f64, bool)] = &[
     ("planner.mean_momentum", 0.0, 1.0, false),
     ("planner.beta_pess", 0.0, 1e6, false),
     ("planner.actor_noise_std", 0.0, 100.0, false),
+    // β = 1 would ignore the new plan entirely; [0, 1) is checked by `validate` too.
+    ("planner.action_smoothing", 0.0, 1.0, false),
     ("safe.cost_threshold", 0.0, 1e6, false),
     ("safe.cost_scale", 0.0, 1e6, false),
     ("ppo_lag.actor_lr", 0.0, 1.0, true),
@@ -1428,12 +1430,6 @@ impl Config {
             ),
             ("planner.momentum", self.planner.momentum, 0.0, 1.0),
             (
-                "planner.action_smoothing",
-                self.planner.action_smoothing,
-                0.0,
-                1.0,
-            ),
-            (
                 "planner.mean_momentum",
                 self.planner.mean_momentum,
                 0.0,
@@ -1446,6 +1442,12 @@ impl Config {
             if !(lo..=hi).contains(&v) {
                 return bad(format!("{key} = {v} must lie in [{lo}, {hi}]"));
             }
+        }
+        if !(0.0..1.0).contains(&self.planner.action_smoothing) {
+            return bad(format!(
+                "planner.action_smoothing = {} must lie in [0, 1) (1 would ignore the new plan)",
+                self.planner.action_smoothing
+            ));
         }
         for (key, v) in [
             ("planner.temperature", self.planner.temperature),
