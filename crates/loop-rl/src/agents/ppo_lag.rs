@@ -21,7 +21,7 @@ use rand_distr::{Distribution, StandardNormal};
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 
-use super::{Agent, Transition, nn};
+use super::{Agent, Transition, finite_loss, nn};
 use crate::config::PpoLagConfig;
 use crate::error::{Error, Result};
 use crate::report::Row;
@@ -376,6 +376,7 @@ impl PpoLagAgent {
         if !costs.is_empty() {
             let jc = costs.iter().sum::<f64>() / costs.len() as f64;
             let loss = (self.lagrange.as_tensor() * -(jc - cfg.cost_limit)).map_err(nn)?;
+            finite_loss(&loss, "PPO-Lagrangian multiplier")?;
             self.lagrange_opt.backward_step(&loss).map_err(nn)?;
             let clamped = self
                 .lagrange
@@ -452,16 +453,16 @@ impl PpoLagAgent {
                     &mut self.value_opt,
                     &obs,
                     &trb,
-                    cfg.critic_l2,
-                    cfg.max_grad_norm,
+                    (cfg.critic_l2, cfg.max_grad_norm),
+                    "PPO-Lagrangian reward critic",
                 )?;
                 c_sum += fit_critic(
                     &self.cost_value,
                     &mut self.cost_value_opt,
                     &obs,
                     &tcb,
-                    cfg.critic_l2,
-                    cfg.max_grad_norm,
+                    (cfg.critic_l2, cfg.max_grad_norm),
+                    "PPO-Lagrangian cost critic",
                 )?;
                 // Clipped surrogate: −E[min(ρ A, clip(ρ, 1 ± ε) A)] − c_H · entropy.
                 let act = Tensor::from_slice(&ab, (m, a), dev).map_err(nn)?;
@@ -482,6 +483,7 @@ impl PpoLagAgent {
                     let h = (self.actor.entropy().map_err(nn)? * cfg.entropy_coef).map_err(nn)?;
                     loss = (loss - h).map_err(nn)?;
                 }
+                finite_loss(&loss, "PPO-Lagrangian actor")?;
                 let mut grads = loss.backward().map_err(nn)?;
                 let vars = self.actor.params().vars();
                 clip_grad_norm(&mut grads, &vars, cfg.max_grad_norm).map_err(nn)?;
@@ -557,8 +559,8 @@ fn fit_critic(
     opt: &mut Adam,
     obs: &Tensor,
     targets: &[f32],
-    l2: f64,
-    max_grad_norm: f64,
+    (l2, max_grad_norm): (f64, f64),
+    network: &str,
 ) -> Result<f64> {
     let m = targets.len();
     let y = Tensor::from_slice(targets, m, obs.device()).map_err(nn)?;
@@ -577,6 +579,7 @@ fn fit_critic(
             loss = (loss + (sq * l2).map_err(nn)?).map_err(nn)?;
         }
     }
+    finite_loss(&loss, network)?;
     let mut grads = loss.backward().map_err(nn)?;
     clip_grad_norm(&mut grads, &vars, max_grad_norm).map_err(nn)?;
     opt.step(&grads).map_err(nn)?;
@@ -735,6 +738,46 @@ impl Agent for PpoLagAgent {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Issue 21: a critic loss that overflows is an error naming the network, before any
+    /// gradient step (the weights stay those of the last good step).
+    #[test]
+    fn a_non_finite_critic_loss_stops_naming_the_network() {
+        let space = BoxSpace::new(vec![-1.0], vec![1.0]);
+        let mut agent =
+            PpoLagAgent::new(&PpoLagConfig::default(), 10_000, 3, &space, &Seeds::new(0)).unwrap();
+        let weights = |a: &PpoLagAgent| -> Vec<f32> {
+            a.value
+                .params()
+                .vars()
+                .iter()
+                .flat_map(|v| {
+                    v.as_tensor()
+                        .flatten_all()
+                        .unwrap()
+                        .to_vec1::<f32>()
+                        .unwrap()
+                })
+                .collect()
+        };
+        let before = weights(&agent);
+        let obs = Tensor::from_slice(&[0.1f32; 12], (4, 3), &Device::Cpu).unwrap();
+        let err = fit_critic(
+            &agent.value,
+            &mut agent.value_opt,
+            &obs,
+            &[1e30; 4],
+            (0.0, 40.0),
+            "PPO-Lagrangian reward critic",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            err.contains("PPO-Lagrangian reward critic loss is inf"),
+            "{err}"
+        );
+        assert_eq!(weights(&agent), before);
+    }
 
     #[test]
     fn gae_reduces_to_td_error_and_discounted_return() {
