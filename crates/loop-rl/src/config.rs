@@ -454,6 +454,28 @@ pub enum Pessimism {
     ParticleStd,
 }
 
+impl Pessimism {
+    /// The config spelling (`member-variance`, `particle-std`).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Pessimism::MemberVariance => "member-variance",
+            Pessimism::ParticleStd => "particle-std",
+        }
+    }
+}
+
+impl std::str::FromStr for Pessimism {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        [Pessimism::MemberVariance, Pessimism::ParticleStd]
+            .into_iter()
+            .find(|p| p.as_str() == s)
+            .ok_or_else(|| {
+                format!("`{s}` is not a pessimism statistic: use member-variance or particle-std")
+            })
+    }
+}
+
 /// The planner (spec §2.4, appendix Table 3).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]

@@ -82,6 +82,10 @@ struct SweepArgs {
     /// Action-smoothing β values (planner.action_smoothing; the authors' grid: 0,0.2).
     #[arg(long, value_delimiter = ',', default_values_t = [0.0])]
     smoothing: Vec<f64>,
+    /// Pessimism statistics that β_pess multiplies (planner.pessimism): member-variance (the
+    /// appendix's), particle-std (the authors' code's).
+    #[arg(long, value_delimiter = ',', default_value = "member-variance")]
+    pessimism: Vec<loop_rl::config::Pessimism>,
     /// Validation episodes per setting (seeds apart from the run's evaluation seeds).
     #[arg(long, default_value_t = 2)]
     episodes: usize,
@@ -111,6 +115,7 @@ fn cmd_offline(command: OfflineCommand) -> anyhow::Result<()> {
                 beta_pess: args.beta_pess,
                 sigma: args.sigma,
                 smoothing: args.smoothing,
+                pessimism: args.pessimism,
             };
             let s = train::offline_sweep(
                 &args.run,
@@ -129,10 +134,11 @@ fn cmd_offline(command: OfflineCommand) -> anyhow::Result<()> {
             }
             if let Some((best, loop_r, base_r)) = s.best_held_out {
                 println!(
-                    "best: h {} 1/η {} β_pess {} σ {} smoothing {} ({}); on the run's evaluation episodes LOOP {loop_r:.2}, base {base_r:.2}",
+                    "best: h {} 1/η {} β_pess {} ({}) σ {} smoothing {} ({}); on the run's evaluation episodes LOOP {loop_r:.2}, base {base_r:.2}",
                     best.horizon,
                     best.inv_eta,
                     best.beta_pess,
+                    best.pessimism.as_str(),
                     best.sigma,
                     best.smoothing,
                     best.flags()

@@ -14,7 +14,7 @@ use super::eval::evaluate;
 use super::online::build_env;
 use super::{RunDir, load_dataset};
 use crate::agents::{LoopOfflineAgent, OfflineAgent, build_loop_offline};
-use crate::config::{Config, OFFLINE_LOOP_ALGOS};
+use crate::config::{Config, OFFLINE_LOOP_ALGOS, Pessimism};
 use crate::data::{ReferenceScores, normalised_score};
 use crate::error::{Error, IoContext, Result};
 use crate::seeding::Seeds;
@@ -31,6 +31,8 @@ pub struct SweepGrid {
     pub sigma: Vec<f64>,
     /// `planner.action_smoothing` β.
     pub smoothing: Vec<f64>,
+    /// `planner.pessimism`: the statistic β_pess multiplies (default: the appendix's).
+    pub pessimism: Vec<Pessimism>,
 }
 
 impl Default for SweepGrid {
@@ -41,6 +43,7 @@ impl Default for SweepGrid {
             beta_pess: vec![0.0, 0.5, 1.0, 5.0],
             sigma: vec![0.01, 0.05, 0.1, 0.2, 0.4, 0.8],
             smoothing: vec![0.0],
+            pessimism: vec![Pessimism::MemberVariance],
         }
     }
 }
@@ -54,13 +57,16 @@ impl SweepGrid {
                 for &beta_pess in &self.beta_pess {
                     for &sigma in &self.sigma {
                         for &smoothing in &self.smoothing {
-                            out.push(SweepSetting {
-                                horizon,
-                                inv_eta,
-                                beta_pess,
-                                sigma,
-                                smoothing,
-                            });
+                            for &pessimism in &self.pessimism {
+                                out.push(SweepSetting {
+                                    horizon,
+                                    inv_eta,
+                                    beta_pess,
+                                    sigma,
+                                    smoothing,
+                                    pessimism,
+                                });
+                            }
                         }
                     }
                 }
@@ -76,6 +82,7 @@ impl SweepGrid {
             || self.beta_pess.is_empty()
             || self.sigma.is_empty()
             || self.smoothing.is_empty()
+            || self.pessimism.is_empty()
         {
             return bad("every grid axis needs at least one value");
         }
@@ -108,6 +115,7 @@ pub struct SweepSetting {
     pub beta_pess: f64,
     pub sigma: f64,
     pub smoothing: f64,
+    pub pessimism: Pessimism,
 }
 
 impl SweepSetting {
@@ -121,18 +129,20 @@ impl SweepSetting {
         p.beta_pess = self.beta_pess;
         p.actor_noise_std = self.sigma;
         p.action_smoothing = self.smoothing;
+        p.pessimism = self.pessimism;
         p
     }
 
     /// The `--set` flags that select it.
     pub fn flags(&self) -> String {
         format!(
-            "--set planner.horizon={} --set planner.temperature={} --set planner.beta_pess={} --set planner.actor_noise_std={} --set planner.action_smoothing={}",
+            "--set planner.horizon={} --set planner.temperature={} --set planner.beta_pess={} --set planner.actor_noise_std={} --set planner.action_smoothing={} --set planner.pessimism={}",
             self.horizon,
             1.0 / self.inv_eta,
             self.beta_pess,
             self.sigma,
-            self.smoothing
+            self.smoothing,
+            self.pessimism.as_str()
         )
     }
 
@@ -146,7 +156,12 @@ impl SweepSetting {
 
     /// What identifies a point among the rows already done.
     fn done_key(&self) -> String {
-        format!("{},{}", self.key(), self.smoothing)
+        format!(
+            "{},{},{}",
+            self.key(),
+            self.smoothing,
+            self.pessimism.as_str()
+        )
     }
 }
 
@@ -174,10 +189,10 @@ pub struct SweepSummary {
     pub markdown: Option<PathBuf>,
 }
 
-/// `smoothing` is last so that a `sweep.csv` written before it existed (its rows: smoothing 0)
-/// still reads; such a file is rewritten with this header before new rows are appended.
-const HEADER: &str =
-    "horizon,inv_eta,beta_pess,sigma,episodes,return_mean,return_std,score,plan_ms,smoothing";
+/// `smoothing` and `pessimism` are last so that a `sweep.csv` written before they existed (its
+/// rows: smoothing 0, member-variance) still reads; such a file is rewritten with this header
+/// before new rows are appended.
+const HEADER: &str = "horizon,inv_eta,beta_pess,sigma,episodes,return_mean,return_std,score,plan_ms,smoothing,pessimism";
 
 fn read_rows(path: &Path) -> Result<Vec<SweepRow>> {
     if !path.exists() {
@@ -203,6 +218,12 @@ fn read_rows(path: &Path) -> Result<Vec<SweepRow>> {
                 beta_pess: parse(2)?,
                 sigma: parse(3)?,
                 smoothing: if f.len() > 9 { parse(9)? } else { 0.0 },
+                pessimism: match f.get(10) {
+                    None => Pessimism::MemberVariance,
+                    Some(v) => v.parse().map_err(|e| {
+                        Error::Input(format!("{} line {}: {e}", path.display(), i + 1))
+                    })?,
+                },
             },
             episodes: parse(4)? as usize,
             mean_return: parse(5)?,
@@ -217,14 +238,15 @@ fn read_rows(path: &Path) -> Result<Vec<SweepRow>> {
 /// One `sweep.csv` line (with its newline) in [`HEADER`]'s columns.
 fn csv_line(row: &SweepRow) -> String {
     format!(
-        "{},{},{:.4},{:.4},{},{:.3},{}\n",
+        "{},{},{:.4},{:.4},{},{:.3},{},{}\n",
         row.setting.key(),
         row.episodes,
         row.mean_return,
         row.std_return,
         row.score.map(|s| format!("{s:.4}")).unwrap_or_default(),
         row.plan_ms,
-        row.setting.smoothing
+        row.setting.smoothing,
+        row.setting.pessimism.as_str()
     )
 }
 
@@ -336,7 +358,7 @@ pub fn offline_sweep(
         write!(file, "{}", csv_line(&row)).at(&csv)?;
         file.flush().at(&csv)?;
         println!(
-            "[{}/{}] h {} 1/η {} β_pess {} σ {} smoothing {}: {:.1} ± {:.1}",
+            "[{}/{}] h {} 1/η {} β_pess {} σ {} smoothing {} {}: {:.1} ± {:.1}",
             i + 1,
             points.len(),
             p.horizon,
@@ -344,6 +366,7 @@ pub fn offline_sweep(
             p.beta_pess,
             p.sigma,
             p.smoothing,
+            p.pessimism.as_str(),
             row.mean_return,
             row.std_return
         );
@@ -408,10 +431,11 @@ fn markdown(
     if let Some((best, loop_r, base_r)) = s.best_held_out {
         let _ = writeln!(
             t,
-            "Best setting h {}, 1/η {}, β_pess {}, σ {}, smoothing {} (`{}`). On the run's {} evaluation episodes: LOOP {:.1} (score {}), base {:.1} (score {}).\n",
+            "Best setting h {}, 1/η {}, β_pess {} ({}), σ {}, smoothing {} (`{}`). On the run's {} evaluation episodes: LOOP {:.1} (score {}), base {:.1} (score {}).\n",
             best.horizon,
             best.inv_eta,
             best.beta_pess,
+            best.pessimism.as_str(),
             best.sigma,
             best.smoothing,
             best.flags(),
@@ -429,7 +453,7 @@ fn markdown(
         score(s.base_return)
     );
     t.push_str(
-        "| h | 1/η | β_pess | σ | smoothing | return | score | plan ms |\n|---|---|---|---|---|---|---|---|\n",
+        "| h | 1/η | β_pess | σ | smoothing | pessimism | return | score | plan ms |\n|---|---|---|---|---|---|---|---|---|\n",
     );
     let mut rows: Vec<&SweepRow> = s
         .rows
@@ -440,12 +464,13 @@ fn markdown(
     for r in rows {
         let _ = writeln!(
             t,
-            "| {} | {} | {} | {} | {} | {:.1} ± {:.1} | {} | {:.1} |",
+            "| {} | {} | {} | {} | {} | {} | {:.1} ± {:.1} | {} | {:.1} |",
             r.setting.horizon,
             r.setting.inv_eta,
             r.setting.beta_pess,
             r.setting.sigma,
             r.setting.smoothing,
+            r.setting.pessimism.as_str(),
             r.mean_return,
             r.std_return,
             r.score
@@ -461,6 +486,37 @@ fn markdown(
 mod tests {
     use super::*;
     use crate::config::{ConfigBuilder, table4_presets};
+
+    /// A `sweep.csv` from before the smoothing and pessimism columns reads with their old values
+    /// (0, member-variance); rows written now read back as written.
+    #[test]
+    fn sweep_rows_read_back_old_and_new() {
+        let dir = tempfile::tempdir().unwrap();
+        let old = dir.path().join("old.csv");
+        std::fs::write(
+            &old,
+            "horizon,inv_eta,beta_pess,sigma,episodes,return_mean,return_std,score,plan_ms\n\
+             2,1,0.5,0.01,2,-150.0000,3.0000,,1.500\n",
+        )
+        .unwrap();
+        let rows = read_rows(&old).unwrap();
+        assert_eq!(rows.len(), 1);
+        assert_eq!(rows[0].setting.smoothing, 0.0);
+        assert_eq!(rows[0].setting.pessimism, Pessimism::MemberVariance);
+        let mut row = rows[0].clone();
+        row.setting.smoothing = 0.2;
+        row.setting.pessimism = Pessimism::ParticleStd;
+        let new = dir.path().join("new.csv");
+        std::fs::write(&new, format!("{HEADER}\n{}", csv_line(&row))).unwrap();
+        let back = read_rows(&new).unwrap();
+        assert_eq!(back[0].setting, row.setting);
+        assert_ne!(back[0].setting.done_key(), rows[0].setting.done_key());
+        let grid = SweepGrid {
+            pessimism: vec![Pessimism::MemberVariance, Pessimism::ParticleStd],
+            ..SweepGrid::default()
+        };
+        assert_eq!(grid.points().len(), 2 * SweepGrid::default().points().len());
+    }
 
     /// Issue 20 item 9: every Table 4 setting (and the generic `arc-offline`) is a point of the
     /// default grid, which appendix C.3's σ ∈ {0.01, 0.05, 0.1} was not (Table 4 has σ 0.4).
