@@ -442,11 +442,12 @@ pub enum ActorCandidates {
 }
 
 /// The pessimism statistic that `planner.beta_pess` multiplies (offline ARC).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Pessimism {
     /// The variance across members of the per-member mean return (Algorithm 3 line 25, spec
     /// §2.4 step 5): score = mean − β_pess · Var_k(mean_p R).
+    #[default]
     MemberVariance,
     /// The standard deviation over the particles of each member (the authors' code, on which
     /// Table 4's β_pess were tuned), averaged over members: score = mean_k(mean_p R − β_pess ·

@@ -48,7 +48,7 @@ pub struct Scorer {
     /// How the task's cost on predicted states is summed; `None`: costs are not rolled out.
     cost: Option<CostRollout>,
     /// The statistic `beta_pess` multiplies.
-    pessimism: Option<Pessimism>,
+    pessimism: Pessimism,
     /// Per row: the summed cost, and the cost of one step.
     cost_sum: Vec<f32>,
     cost_step: Vec<f32>,
@@ -88,7 +88,7 @@ impl Scorer {
 
     /// The statistic that `beta_pess` multiplies (default: the variance across members).
     pub fn set_pessimism(&mut self, pessimism: Pessimism) {
-        self.pessimism = Some(pessimism);
+        self.pessimism = pessimism;
     }
 
     /// Each candidate's worst-case summed cost over members × particles, from the last
@@ -255,12 +255,11 @@ impl Scorer {
                 }
             }
         }
-        let pessimism = self.pessimism.unwrap_or(Pessimism::MemberVariance);
         reduce(
             ret,
             (k, candidates, p),
             beta_pess,
-            pessimism,
+            self.pessimism,
             &mut out[..candidates],
         );
         if cost.is_some() {
