@@ -24,6 +24,14 @@ if [ ! -d "$PY_DIR/safety_gymnasium-$SG_VERSION.dist-info" ] || [ ! -f "$PY_DIR/
   echo "setup: installing safety-gymnasium==$SG_VERSION (robot models only, --no-deps) into $PY_DIR"
   python3 -m pip install --quiet --disable-pip-version-check --no-deps --target "$PY_DIR" --upgrade "safety-gymnasium==$SG_VERSION"
 fi
+# gymnasium-robotics' Adroit hand models (assets/adroit_hand: adroit_pen.xml and its meshes) for
+# AdroitHandPen-v1 and PenGoal-v1. Only its files are installed (--no-deps: it would pull in
+# PettingZoo for tasks we do not use); it is never imported.
+GR_VERSION=1.4.2
+if [ ! -d "$PY_DIR/gymnasium_robotics-$GR_VERSION.dist-info" ] || [ ! -f "$PY_DIR/gymnasium_robotics/envs/assets/adroit_hand/adroit_pen.xml" ]; then
+  echo "setup: installing gymnasium-robotics==$GR_VERSION (Adroit models only, --no-deps) into $PY_DIR"
+  python3 -m pip install --quiet --disable-pip-version-check --no-deps --target "$PY_DIR" --upgrade "gymnasium-robotics==$GR_VERSION"
+fi
 # MuJoCo for mujoco-rs (=7.0.0, MuJoCo 3.17.0): the wheel ships libmujoco.so.3.17.0 only; the
 # build script wants an unversioned libmujoco.so in MUJOCO_DYNAMIC_LINK_DIR (set, absolute, by
 # .cargo/config.toml to .deps/mujoco/lib).

@@ -53,6 +53,15 @@ pub fn entries() -> Vec<Entry> {
             cost: true,
         },
     ));
+    #[cfg(feature = "mujoco")]
+    entries.extend(crate::mujoco::adroit::tasks().into_iter().map(
+        |(id, max_episode_steps, build)| Entry {
+            id,
+            max_episode_steps,
+            build,
+            cost: false,
+        },
+    ));
     entries
 }
 

@@ -832,6 +832,11 @@ pub const PRESETS: &[(&str, &str, &str)] = &[
         include_str!("../presets/swimmer.toml"),
     ),
     (
+        "pengoal",
+        "PenGoal-v1 (Adroit pen, goals 0.7 + N(0, 0.1), 100-step episodes), 100k steps, Table 3 ARC settings",
+        include_str!("../presets/pengoal.toml"),
+    ),
+    (
         "invertedpendulum",
         "InvertedPendulum-v5, 10k steps",
         include_str!("../presets/invertedpendulum.toml"),
@@ -1626,6 +1631,7 @@ mod tests {
             25.0
         );
         assert_eq!(build("swimmer").env.id, "SwimmerFixed-v5");
+        assert_eq!(build("pengoal").env.id, "PenGoal-v1");
     }
 
     #[test]

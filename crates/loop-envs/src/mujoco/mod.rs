@@ -12,6 +12,7 @@
 //! The XML models are read from Gymnasium 1.4.0's installed assets (`scripts/setup.sh` puts them
 //! under `.deps/py`); `LOOP_RL_MUJOCO_ASSETS` names another directory.
 
+pub mod adroit;
 mod ant;
 mod humanoid;
 mod inverted_pendulum;
