@@ -78,6 +78,17 @@ if [ ! -f /usr/share/fonts/truetype/dejavu/DejaVuSans.ttf ] && [ -z "${LOOP_RL_F
   fi
 fi
 
+# Headless rendering (videos, `loop_envs::render`): EGL with Mesa's software rasteriser, loaded at
+# run time by mujoco-rs's offscreen renderer.
+if ! ldconfig -p 2>/dev/null | grep -q 'libEGL_mesa.so.0' || ! ldconfig -p 2>/dev/null | grep -q 'libEGL.so.1 '; then
+  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+    echo "setup: installing libegl1, libegl-mesa0 and libgl1-mesa-dri (headless rendering)"
+    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libegl1 libegl-mesa0 libgl1-mesa-dri >/dev/null
+  else
+    echo "setup: warning: no EGL for headless rendering; videos need it: sudo apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri" >&2
+  fi
+fi
+
 for component in rustfmt clippy; do
   if ! cargo "${component/rustfmt/fmt}" --version >/dev/null 2>&1; then
     rustup component add "$component"

@@ -119,6 +119,18 @@ pub trait Env: Send {
     fn cost(&self, obs: &[f32], out: &mut [f32]) {
         self.task_fns().cost(obs, out)
     }
+
+    /// Simulated seconds that one step spans (a video's frame interval), if the task has a clock.
+    fn step_seconds(&self) -> Option<f64> {
+        None
+    }
+
+    /// The MuJoCo scene of the current state, for [`crate::render::Renderer`]; `None` for tasks
+    /// without one.
+    #[cfg(feature = "mujoco")]
+    fn scene(&mut self) -> Option<crate::mujoco::Scene<'_>> {
+        None
+    }
 }
 
 /// Checks a user-given state vector against a spec: length and finiteness.

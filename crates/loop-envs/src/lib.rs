@@ -8,6 +8,8 @@ pub mod env;
 pub mod mujoco;
 pub mod native;
 pub mod registry;
+#[cfg(feature = "render")]
+pub mod render;
 pub mod space;
 pub mod wrappers;
 

@@ -57,6 +57,13 @@ impl Env for TimeLimit {
     fn task_fns(&self) -> Arc<dyn TaskFns> {
         self.inner.task_fns()
     }
+    fn step_seconds(&self) -> Option<f64> {
+        self.inner.step_seconds()
+    }
+    #[cfg(feature = "mujoco")]
+    fn scene(&mut self) -> Option<crate::mujoco::Scene<'_>> {
+        self.inner.scene()
+    }
 }
 
 /// Repeats each action `repeat` times, summing reward and cost, and stops early when the inner
@@ -115,5 +122,12 @@ impl Env for ActionRepeat {
     }
     fn task_fns(&self) -> Arc<dyn TaskFns> {
         self.inner.task_fns()
+    }
+    fn step_seconds(&self) -> Option<f64> {
+        self.inner.step_seconds().map(|s| s * self.repeat as f64)
+    }
+    #[cfg(feature = "mujoco")]
+    fn scene(&mut self) -> Option<crate::mujoco::Scene<'_>> {
+        self.inner.scene()
     }
 }

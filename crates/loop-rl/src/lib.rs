@@ -16,6 +16,7 @@ pub mod report;
 pub mod rollout;
 pub mod seeding;
 pub mod train;
+pub mod video;
 
 pub use config::{Config, ConfigBuilder};
 pub use error::{Error, Result};

@@ -7,6 +7,8 @@ use anyhow::{Context, bail};
 use clap::{Args, Parser, Subcommand};
 use ndarray::{Array1, Array2};
 
+use loop_envs::ActionRepeat;
+use loop_envs::render::Renderer;
 use loop_rl::agents;
 use loop_rl::config::{Config, PRESETS};
 use loop_rl::io::{Npz, read_npy};
@@ -14,6 +16,7 @@ use loop_rl::report::plot;
 use loop_rl::rollout::rollout;
 use loop_rl::seeding::Seeds;
 use loop_rl::train::{self, RunDir, build_env, evaluate, evaluate_extras, run_dir, train_online};
+use loop_rl::video;
 
 /// LOOP — Learning Off-Policy with Online Planning (Sikchi, Zhou, Held; CoRL 2021).
 #[derive(Parser)]
@@ -540,6 +543,26 @@ struct EvalArgs {
     /// Seed of the first episode (episode k uses seed + k) [default: the run's evaluation seed].
     #[arg(long, value_parser = parse_seed, allow_hyphen_values = true)]
     seed: Option<u64>,
+    /// Also record the first episode's seed as a video: .gif, .mp4 (needs ffmpeg) or .png (the
+    /// last frame), one frame per step at the task's rate, the return on the last frame.
+    #[arg(long, value_name = "OUT.gif|OUT.mp4|OUT.png")]
+    video: Option<PathBuf>,
+    /// Record only the first N steps of the video's episode.
+    #[arg(long, value_name = "N", requires = "video")]
+    video_steps: Option<usize>,
+    #[command(flatten)]
+    frame: FrameArgs,
+}
+
+/// The size of video frames.
+#[derive(Args, Clone)]
+struct FrameArgs {
+    /// Frame width in pixels (at most 640).
+    #[arg(long, default_value_t = loop_rl::video::DEFAULT_WIDTH)]
+    width: usize,
+    /// Frame height in pixels (at most 480).
+    #[arg(long, default_value_t = loop_rl::video::DEFAULT_HEIGHT)]
+    height: usize,
 }
 
 /// The layers that make a config: defaults ← preset ← file ← flags ← `--set`.
@@ -594,6 +617,32 @@ enum EnvCommand {
     List,
     /// Set a physical state, apply fixed actions, write the trajectory as .npz.
     Rollout(RolloutArgs),
+    /// Apply fixed actions from a reset (or a set state) and write the episode as a video.
+    Render(RenderArgs),
+}
+
+#[derive(Args)]
+struct RenderArgs {
+    /// Task id (a MuJoCo task).
+    #[arg(long)]
+    env: String,
+    /// The actions: a float32 .npy array [T, act_dim].
+    #[arg(long, value_name = "ACTIONS.npy")]
+    actions: PathBuf,
+    /// Start from this physical state (a float64 .npy vector) instead of the reset's.
+    #[arg(long, value_name = "STATE.npy")]
+    init_state: Option<PathBuf>,
+    /// Seed of the reset.
+    #[arg(long, default_value_t = 0, value_parser = parse_seed, allow_hyphen_values = true)]
+    seed: u64,
+    /// Action repeat (env.action_repeat): each action held for this many task steps.
+    #[arg(long, default_value_t = 1)]
+    action_repeat: usize,
+    /// The video: .gif, .mp4 (needs ffmpeg) or .png (the last frame).
+    #[arg(long, value_name = "OUT.gif|OUT.mp4|OUT.png")]
+    out: PathBuf,
+    #[command(flatten)]
+    frame: FrameArgs,
 }
 
 #[derive(Args)]
@@ -826,6 +875,14 @@ fn cmd_eval(args: EvalArgs) -> anyhow::Result<()> {
             args.run.display()
         );
     };
+    // A bad video name or size is reported before the evaluation runs.
+    let mut renderer = match &args.video {
+        Some(path) => {
+            video::VideoFormat::from_path(path)?;
+            Some(Renderer::new(args.frame.width, args.frame.height)?)
+        }
+        None => None,
+    };
     set_threads(config.run.threads)?;
     let mut env = build_env(&config)?;
     let episodes = args.episodes.unwrap_or(config.run.eval_episodes);
@@ -875,10 +932,10 @@ fn cmd_eval(args: EvalArgs) -> anyhow::Result<()> {
     }
     // The agent's other policies on the same episodes (LOOP: the bare actor).
     let mut extras = Vec::new();
-    if let Some(mut agent) = online {
+    if let Some(agent) = online.as_mut() {
         extras = evaluate_extras(env.as_mut(), agent.as_mut(), episodes, seed)?;
     }
-    if let Some(mut agent) = offline {
+    if let Some(agent) = offline.as_mut() {
         for (which, name) in agent.extra_evaluations().into_iter().enumerate() {
             let r = evaluate(env.as_mut(), episodes, seed, |o, new, a| {
                 agent.act_eval_extra(which, o, new, a)
@@ -893,6 +950,70 @@ fn cmd_eval(args: EvalArgs) -> anyhow::Result<()> {
             extra.std_return()
         );
     }
+    if let (Some(path), Some(renderer)) = (&args.video, renderer.as_mut()) {
+        let recorded = if let Some(agent) = online.as_mut() {
+            video::record_policy(
+                env.as_mut(),
+                renderer,
+                seed,
+                args.video_steps,
+                path,
+                |o, new, a| agent.act_eval(o, new, a),
+            )?
+        } else {
+            let agent = offline.as_mut().expect("one kind of agent");
+            video::record_policy(
+                env.as_mut(),
+                renderer,
+                seed,
+                args.video_steps,
+                path,
+                |o, new, a| agent.act_eval(o, new, a),
+            )?
+        };
+        print_recorded(path, &recorded);
+    }
+    Ok(())
+}
+
+fn print_recorded(path: &Path, r: &video::Recorded) {
+    println!(
+        "video: {} ({} frames at {:.4} fps; episode of {} steps, return {:.2}, cost {:.2})",
+        path.display(),
+        r.frames,
+        r.fps,
+        r.steps,
+        r.episode_return,
+        r.episode_cost
+    );
+}
+
+fn cmd_env_render(args: RenderArgs) -> anyhow::Result<()> {
+    // Checked before anything is built, so a wrong name costs nothing.
+    video::VideoFormat::from_path(&args.out)?;
+    let actions: Array2<f32> = read_npy(&args.actions, "float32 ('<f4')")?;
+    let state: Option<Array1<f64>> = match &args.init_state {
+        Some(p) => Some(read_npy(p, "float64 ('<f8')")?),
+        None => None,
+    };
+    let env = loop_envs::make(&args.env)?;
+    let mut env: Box<dyn loop_envs::Env> = if args.action_repeat > 1 {
+        Box::new(ActionRepeat::new(env, args.action_repeat)?)
+    } else if args.action_repeat == 0 {
+        bail!("--action-repeat must be at least 1");
+    } else {
+        env
+    };
+    let mut renderer = Renderer::new(args.frame.width, args.frame.height)?;
+    let recorded = video::record_actions(
+        env.as_mut(),
+        &mut renderer,
+        args.seed,
+        state.as_ref().map(|s| s.as_slice().expect("contiguous")),
+        &actions,
+        &args.out,
+    )?;
+    print_recorded(&args.out, &recorded);
     Ok(())
 }
 
@@ -1011,6 +1132,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Eval(args) => cmd_eval(args),
         Command::Env(EnvCommand::List) => cmd_env_list(),
         Command::Env(EnvCommand::Rollout(args)) => cmd_env_rollout(args),
+        Command::Env(EnvCommand::Render(args)) => cmd_env_render(args),
         Command::Config(ConfigCommand::Show(args)) => {
             let resolved = resolve_noted(&args, &[])?;
             if let Some(name) = &resolved.planner_preset {

@@ -457,6 +457,23 @@ impl Env for AdroitPen {
     fn is_terminal(&self, obs: &[f32], out: &mut [bool]) {
         self.fns.is_terminal(obs, out)
     }
+
+    fn step_seconds(&self) -> Option<f64> {
+        Some(self.data.model().opt().timestep * FRAME_SKIP as f64)
+    }
+
+    /// The hand and pen from gymnasium-robotics' azimuth (−45°), following the pen.
+    fn scene(&mut self) -> Option<super::Scene<'_>> {
+        let camera = super::CameraView {
+            azimuth: -45.0,
+            elevation: -30.0,
+            ..super::CameraView::track(self.ids.pen_body, 0.8)
+        };
+        Some(super::Scene {
+            data: super::SceneData::Owned(&mut self.data),
+            camera,
+        })
+    }
 }
 
 /// The pen tasks' termination on observations: the pen's height (observation 26) under 0.075

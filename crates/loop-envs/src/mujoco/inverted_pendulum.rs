@@ -4,7 +4,7 @@
 
 use std::sync::Arc;
 
-use super::{ResetNoise, Sim, Task, rows};
+use super::{CameraView, ResetNoise, Sim, Task, rows};
 use crate::env::TaskFns;
 
 /// `InvertedPendulum-v5`.
@@ -16,6 +16,7 @@ impl Task for InvertedPendulum {
     const FRAME_SKIP: usize = 2;
     const NOISE: ResetNoise = ResetNoise::Uniform(0.01);
     const SOURCE: &'static str = "inverted_pendulum_v5.py";
+    const CAMERA: CameraView = CameraView::free(2.5, 90.0, -10.0);
 
     fn position(_: &Sim) -> [f64; 2] {
         [0.0, 0.0]

@@ -9,7 +9,7 @@
 use std::sync::Arc;
 
 use super::numpy::sum_of_squares;
-use super::{ResetNoise, Sim, Task, rows};
+use super::{CameraView, ResetNoise, Sim, Task, rows};
 use crate::env::{NeverTerminal, TaskFns};
 
 /// `w * np.sum(np.square(action))` with a float32 action: float32 throughout.
@@ -70,6 +70,11 @@ impl Task for Swimmer {
     const FRAME_SKIP: usize = 4;
     const NOISE: ResetNoise = ResetNoise::Uniform(0.1);
     const SOURCE: &'static str = "swimmer_v5.py";
+    // From above: the swimmer moves in the horizontal plane.
+    const CAMERA: CameraView = CameraView {
+        elevation: -90.0,
+        ..CameraView::track(1, 3.0)
+    };
 
     fn position(sim: &Sim) -> [f64; 2] {
         xy_position(sim)
@@ -108,6 +113,11 @@ impl Task for SwimmerFixed {
     const FRAME_SKIP: usize = 4;
     const NOISE: ResetNoise = ResetNoise::Uniform(0.1);
     const SOURCE: &'static str = "swimmer_v5.py with the LOOP authors' front-tip reward";
+    // From above: the swimmer moves in the horizontal plane.
+    const CAMERA: CameraView = CameraView {
+        elevation: -90.0,
+        ..CameraView::track(1, 3.0)
+    };
 
     fn position(sim: &Sim) -> [f64; 2] {
         let q = sim.data().qpos();
@@ -147,6 +157,7 @@ impl Task for Hopper {
     const FRAME_SKIP: usize = 4;
     const NOISE: ResetNoise = ResetNoise::Uniform(5e-3);
     const SOURCE: &'static str = "hopper_v5.py";
+    const CAMERA: CameraView = CameraView::track(1, 3.0);
 
     fn position(sim: &Sim) -> [f64; 2] {
         x_position(sim)

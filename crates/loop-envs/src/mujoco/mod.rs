@@ -205,6 +205,54 @@ impl Sim {
     }
 }
 
+/// Where a video's camera looks from: tracking a body (MuJoCo's tracking camera, which follows
+/// it), or free around the model's centre (`lookat` added to it). Angles in degrees.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CameraView {
+    /// The body to follow; `None` for a free camera.
+    pub track_body: Option<usize>,
+    pub distance: f64,
+    pub azimuth: f64,
+    pub elevation: f64,
+    /// Offset of the point looked at (from the tracked body, or from the model's centre).
+    pub lookat: [f64; 3],
+}
+
+impl CameraView {
+    /// A side view following `body` at `distance`.
+    pub const fn track(body: usize, distance: f64) -> Self {
+        Self {
+            track_body: Some(body),
+            distance,
+            azimuth: 90.0,
+            elevation: -20.0,
+            lookat: [0.0; 3],
+        }
+    }
+    /// A fixed view of the model's centre.
+    pub const fn free(distance: f64, azimuth: f64, elevation: f64) -> Self {
+        Self {
+            track_body: None,
+            distance,
+            azimuth,
+            elevation,
+            lookat: [0.0; 3],
+        }
+    }
+}
+
+/// A task's MuJoCo data, whichever way it owns its model.
+pub enum SceneData<'a> {
+    Shared(&'a mut MjData<Arc<MjModel>>),
+    Owned(&'a mut MjData<Box<MjModel>>),
+}
+
+/// What [`crate::render::Renderer`] draws: the current MuJoCo state and the task's camera.
+pub struct Scene<'a> {
+    pub data: SceneData<'a>,
+    pub camera: CameraView,
+}
+
 /// How a task perturbs the default pose at reset (`scale` is Gymnasium's `reset_noise_scale`).
 #[derive(Debug, Clone, Copy)]
 pub enum ResetNoise {
@@ -223,6 +271,8 @@ pub trait Task: Send + 'static {
     const NOISE: ResetNoise;
     /// The Python file whose semantics the task follows, for [`EnvSpec::source`].
     const SOURCE: &'static str;
+    /// The camera of its videos (default: a side view following the root body).
+    const CAMERA: CameraView = CameraView::track(1, 4.0);
     /// The position whose finite difference over a step is the forward velocity.
     fn position(sim: &Sim) -> [f64; 2];
     /// Appends the observation of the current state to `obs` (which is empty).
@@ -373,6 +423,17 @@ impl<T: Task> Env for MujocoEnv<T> {
 
     fn cost(&self, obs: &[f32], out: &mut [f32]) {
         self.fns.cost(obs, out)
+    }
+
+    fn step_seconds(&self) -> Option<f64> {
+        Some(self.sim.dt)
+    }
+
+    fn scene(&mut self) -> Option<Scene<'_>> {
+        Some(Scene {
+            data: SceneData::Shared(&mut self.sim.data),
+            camera: T::CAMERA,
+        })
     }
 }
 

@@ -758,6 +758,22 @@ impl Env for SafetyGoal {
     fn cost(&self, obs: &[f32], out: &mut [f32]) {
         self.fns.cost(obs, out)
     }
+
+    fn step_seconds(&self) -> Option<f64> {
+        Some(self.data.model().opt().timestep * FRAME_SKIP as f64)
+    }
+
+    /// The robot from above and behind, following it.
+    fn scene(&mut self) -> Option<super::Scene<'_>> {
+        let camera = super::CameraView {
+            elevation: -60.0,
+            ..super::CameraView::track(self.ids.agent_body, 4.0)
+        };
+        Some(super::Scene {
+            data: super::SceneData::Owned(&mut self.data),
+            camera,
+        })
+    }
 }
 
 /// The cost on (predicted) observations of a Goal task, for planners: the hazards' penetration

@@ -29,7 +29,7 @@ const FONT_PATHS: &[&str] = &[
 static FONT: OnceLock<std::result::Result<(), String>> = OnceLock::new();
 
 /// Registers the plot font once per process.
-fn ensure_font() -> Result<()> {
+pub(crate) fn ensure_font() -> Result<()> {
     FONT.get_or_init(|| {
         let candidates: Vec<PathBuf> = std::env::var_os("LOOP_RL_FONT")
             .map(PathBuf::from)
