@@ -10,7 +10,14 @@
 # job uses one thread; JOBS jobs run in parallel. Run it again after an interruption: finished
 # steps are kept (`<run>.done`), an interrupted run resumes from its last checkpoint.
 #
+# Each finished run is also re-planned under both pessimism statistics (issue 20 item 12): its
+# Table 4 point with planner.pessimism = member-variance and particle-std, at Table 4's 1/η and at
+# 1/η / 28 (the authors' scorer divides its pessimistic returns by E·P = 28), 5 validation
+# episodes each (`offline sweep ... --out RUN/pessimism`).
+#
 # usage: scripts/offline_reference_runs.sh [OUT=runs/offline-reference] [JOBS=2] [SEEDS="0"]
+# TASKS="halfcheetah hopper" and KINDS="random medium medium-replay medium-expert" (environment
+# variables) choose a part of the table, for machines that cannot run all of it in one go.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=${1:-runs/offline-reference}
@@ -18,7 +25,9 @@ JOBS=${2:-2}
 SEEDS=${3:-0}
 BIN=${LOOP_RL_BIN:-./target/release/loop-rl}
 [ -x "$BIN" ] || { scripts/setup.sh && cargo build --release --locked -p loop-rl; }
-KINDS="random medium medium-replay medium-expert"
+KINDS=${KINDS:-random medium medium-replay medium-expert}
+TASKS=${TASKS:-halfcheetah hopper}
+declare -A ENV_IDS=([halfcheetah]=HalfCheetah-v5 [hopper]=Hopper-v5)
 
 # The two tasks' datasets side by side (an interrupted SAC source run resumes).
 make_one() {
@@ -31,7 +40,7 @@ make_one() {
     echo "FAILED: dataset make $task (see $dir.log)"
 }
 jobs=()
-for task in halfcheetah hopper; do
+for task in $TASKS; do
   for kind in $KINDS; do
     jobs+=("fit $task $kind")
   done
@@ -78,16 +87,23 @@ train_one() {
   t=$(grep -m1 '^temperature = ' "$run/config.toml" | cut -d' ' -f3)
   s=$(grep -m1 '^actor_noise_std = ' "$run/config.toml" | cut -d' ' -f3)
   "$BIN" offline sweep "$run" --horizon "$h" --inv-eta "$(python3 -c "print(1.0/$t)")" \
-    --beta-pess 0 --sigma "$s" --episodes 1 --out "$run/ablation-b0" >> "$run/ablation-b0.log" 2>&1 &&
-    touch "$run.done" || echo "FAILED: ablation of $run (see $run/ablation-b0.log)"
+    --beta-pess 0 --sigma "$s" --episodes 1 --out "$run/ablation-b0" >> "$run/ablation-b0.log" 2>&1 ||
+    { echo "FAILED: ablation of $run (see $run/ablation-b0.log)"; return; }
+  # Issue 20 item 12: both pessimism statistics at the preset's point (and at 1/η / 28).
+  b=$(grep -m1 '^beta_pess = ' "$run/config.toml" | cut -d' ' -f3)
+  "$BIN" offline sweep "$run" --horizon "$h" \
+    --inv-eta "$(python3 -c "print(1.0/$t)"),$(python3 -c "print(1.0/$t/28)")" --beta-pess "$b" \
+    --sigma "$s" --pessimism member-variance,particle-std --episodes 5 --out "$run/pessimism" \
+    >> "$run/pessimism.log" 2>&1 && touch "$run.done" ||
+    echo "FAILED: pessimism sweep of $run (see $run/pessimism.log)"
 }
 export -f make_one fit_one train_one
 export OUT BIN
-printf '%s\n' HalfCheetah-v5 Hopper-v5 | xargs -P "$JOBS" -I{} bash -c 'make_one "{}"'
+for task in $TASKS; do echo "${ENV_IDS[$task]}"; done | xargs -P "$JOBS" -I{} bash -c 'make_one "{}"'
 printf '%s\n' "${jobs[@]}" | xargs -P "$JOBS" -I{} bash -c 'fit_one "{}"'
 runs=()
 for seed in $SEEDS; do
-  for task in halfcheetah hopper; do
+  for task in $TASKS; do
     for kind in $KINDS; do
       for algo in loop-crr loop-plas; do runs+=("$task $kind $algo $seed"); done
     done
