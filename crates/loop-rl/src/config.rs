@@ -848,7 +848,7 @@ pub const PRESETS: &[(&str, &str, &str)] = &[
     ),
     (
         "safety-pointgoal1-ppo-lag",
-        "PPO-Lagrangian (OmniSafe defaults) on SafetyPointGoal1-v0-loop, 200k steps (1M env steps), cost limit 4.2 = safeLOOP's asymptotic cost (appendix C.4)",
+        "PPO-Lagrangian (OmniSafe defaults) on SafetyPointGoal1-v0-loop, 200k steps (1M env steps), cost limit 1.9 = safeLOOP's asymptotic cost (appendix C.4)",
         include_str!("../presets/safety-pointgoal1-ppo-lag.toml"),
     ),
     (
@@ -1625,7 +1625,7 @@ mod tests {
         for name in ["safety-pointgoal1", "safety-cargoal1"] {
             assert_eq!(build(name).sac.start_steps, 10_000, "{name}");
         }
-        assert_eq!(build("safety-pointgoal1-ppo-lag").ppo_lag.cost_limit, 4.2);
+        assert_eq!(build("safety-pointgoal1-ppo-lag").ppo_lag.cost_limit, 1.9);
         assert_eq!(
             build("safety-pointgoal1-ppo-lag-25").ppo_lag.cost_limit,
             25.0
