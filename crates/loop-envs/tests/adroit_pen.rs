@@ -5,6 +5,8 @@
 //! pen drops, AdroitHandPen-v1 never.
 #![cfg(feature = "mujoco")]
 
+mod common;
+
 use std::path::PathBuf;
 
 use loop_envs::Env;
@@ -39,15 +41,7 @@ fn reference(case: &str) -> Reference {
 }
 
 fn assert_bits(ours: &[f64], theirs: &[f64], what: &str) {
-    assert_eq!(ours.len(), theirs.len(), "{what}: length");
-    if let Some(i) = (0..ours.len()).find(|&i| ours[i].to_bits() != theirs[i].to_bits()) {
-        panic!(
-            "{what}: element {i} is {:e}, gymnasium-robotics has {:e} (difference {:e})",
-            ours[i],
-            theirs[i],
-            ours[i] - theirs[i]
-        );
-    }
+    common::assert_bits(ours, theirs, "gymnasium-robotics", what);
 }
 
 fn replay(task: PenTask, case: &str) {

@@ -6,6 +6,8 @@
 //! or 45 (Humanoid) observation values and the same rewards.
 #![cfg(feature = "mujoco")]
 
+mod common;
+
 use std::path::PathBuf;
 
 use loop_envs::make;
@@ -39,15 +41,7 @@ fn reference(id: &str) -> Reference {
 }
 
 fn assert_bits(ours: &[f64], theirs: &[f64], what: &str) {
-    assert_eq!(ours.len(), theirs.len(), "{what}: length");
-    if let Some(i) = (0..ours.len()).find(|&i| ours[i].to_bits() != theirs[i].to_bits()) {
-        panic!(
-            "{what}: element {i} is {:e}, Gymnasium has {:e} (difference {:e})",
-            ours[i],
-            theirs[i],
-            ours[i] - theirs[i]
-        );
-    }
+    common::assert_bits(ours, theirs, "Gymnasium", what);
 }
 
 /// Replays the reference of `ref_id` on task `id`, comparing the first `dim` observation values

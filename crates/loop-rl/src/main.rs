@@ -951,26 +951,14 @@ fn cmd_eval(args: EvalArgs) -> anyhow::Result<()> {
         );
     }
     if let (Some(path), Some(renderer)) = (&args.video, renderer.as_mut()) {
-        let recorded = if let Some(agent) = online.as_mut() {
-            video::record_policy(
-                env.as_mut(),
-                renderer,
-                seed,
-                args.video_steps,
-                path,
-                |o, new, a| agent.act_eval(o, new, a),
-            )?
-        } else {
-            let agent = offline.as_mut().expect("one kind of agent");
-            video::record_policy(
-                env.as_mut(),
-                renderer,
-                seed,
-                args.video_steps,
-                path,
-                |o, new, a| agent.act_eval(o, new, a),
-            )?
+        // The same deterministic policy as the evaluation, whichever kind of agent it is.
+        let policy: video::BoxedPolicy<'_> = match (online.as_mut(), offline.as_mut()) {
+            (Some(agent), _) => Box::new(|o, new, a| agent.act_eval(o, new, a)),
+            (None, Some(agent)) => Box::new(|o, new, a| agent.act_eval(o, new, a)),
+            (None, None) => unreachable!("one kind of agent was built"),
         };
+        let recorded =
+            video::record_policy(env.as_mut(), renderer, seed, args.video_steps, path, policy)?;
         print_recorded(path, &recorded);
     }
     Ok(())

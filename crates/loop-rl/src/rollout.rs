@@ -20,25 +20,12 @@ pub struct Rollout {
 pub fn rollout(env_id: &str, state: &[f64], actions: &Array2<f32>) -> Result<Rollout> {
     let mut env = loop_envs::make(env_id)?;
     let act_dim = env.spec().act_dim();
-    if actions.ncols() != act_dim {
-        return Err(Error::Input(format!(
-            "actions have {} columns, {env_id} takes {act_dim}-dimensional actions (shape must be [T, {act_dim}])",
-            actions.ncols()
-        )));
-    }
+    check_actions(env_id, act_dim, actions)?;
     if let Some(i) = state.iter().position(|v| !v.is_finite()) {
         return Err(Error::Input(format!(
             "the initial state holds a non-finite value ({}) at index {i}; every value must be finite",
             state[i]
         )));
-    }
-    for (t, row) in actions.rows().into_iter().enumerate() {
-        if let Some(j) = row.iter().position(|v| !v.is_finite()) {
-            return Err(Error::Input(format!(
-                "the actions hold a non-finite value ({}) in row {t}, column {j}; every action must be finite",
-                row[j]
-            )));
-        }
     }
     env.reset(Some(0));
     let first = env.set_state(state)?;
@@ -63,4 +50,23 @@ pub fn rollout(env_id: &str, state: &[f64], actions: &Array2<f32>) -> Result<Rol
         terminated,
         truncated,
     })
+}
+
+/// Checks user-given actions for `env_id`: `[T, act_dim]`, every value finite.
+pub fn check_actions(env_id: &str, act_dim: usize, actions: &Array2<f32>) -> Result<()> {
+    if actions.ncols() != act_dim {
+        return Err(Error::Input(format!(
+            "actions have {} columns, {env_id} takes {act_dim}-dimensional actions (shape must be [T, {act_dim}])",
+            actions.ncols()
+        )));
+    }
+    for (t, row) in actions.rows().into_iter().enumerate() {
+        if let Some(j) = row.iter().position(|v| !v.is_finite()) {
+            return Err(Error::Input(format!(
+                "the actions hold a non-finite value ({}) in row {t}, column {j}; every action must be finite",
+                row[j]
+            )));
+        }
+    }
+    Ok(())
 }

@@ -23,6 +23,7 @@ use plotters::prelude::*;
 
 use crate::error::{Error, Result};
 use crate::io::write_file_atomic;
+use crate::rollout::check_actions;
 
 /// Default frame size of `--video` (within MuJoCo's default 640 × 480 offscreen buffer).
 pub const DEFAULT_WIDTH: usize = 480;
@@ -239,6 +240,9 @@ pub fn caption(frame: &mut Frame, text: &str) -> Result<()> {
     Ok(())
 }
 
+/// A policy for [`record_policy`] behind a box, for callers that pick one of several agents.
+pub type BoxedPolicy<'a> = Box<dyn FnMut(&[f64], bool, &mut [f32]) -> Result<()> + 'a>;
+
 /// Steps of the episode: the policy's choice, or a fixed action sequence.
 enum Driver<'a, P> {
     Policy(P),
@@ -269,23 +273,7 @@ pub fn record_actions(
     actions: &Array2<f32>,
     path: &Path,
 ) -> Result<Recorded> {
-    let act_dim = env.spec().act_dim();
-    if actions.ncols() != act_dim {
-        return Err(Error::Input(format!(
-            "actions have {} columns, {} takes {act_dim}-dimensional actions (shape must be [T, {act_dim}])",
-            actions.ncols(),
-            env.spec().id
-        )));
-    }
-    if let Some((t, j)) = actions
-        .indexed_iter()
-        .find(|(_, v)| !v.is_finite())
-        .map(|(ij, _)| ij)
-    {
-        return Err(Error::Input(format!(
-            "the actions hold a non-finite value in row {t}, column {j}; every action must be finite"
-        )));
-    }
+    check_actions(&env.spec().id, env.spec().act_dim(), actions)?;
     let mut obs = env.reset(Some(seed));
     if let Some(state) = init_state {
         obs = env.set_state(state)?;
@@ -343,13 +331,12 @@ fn record<P: FnMut(&[f64], bool, &mut [f32]) -> Result<()>>(
                     policy(&obs, result.steps == 0, &mut action)?;
                     true
                 }
-                Driver::Actions(actions) => match actions.rows().into_iter().nth(result.steps) {
-                    Some(row) => {
-                        action.iter_mut().zip(row).for_each(|(a, v)| *a = *v);
-                        true
-                    }
-                    None => false,
-                },
+                Driver::Actions(actions) if result.steps < actions.nrows() => {
+                    let row = actions.row(result.steps);
+                    action.iter_mut().zip(row).for_each(|(a, v)| *a = *v);
+                    true
+                }
+                Driver::Actions(_) => false,
             };
             if !more {
                 break;

@@ -45,6 +45,25 @@ fn gif_frames(path: &Path) -> Vec<(u32, u32, Vec<u8>, u32)> {
         .collect()
 }
 
+/// `loop-rl env render` of `actions` on `env` into `out`, at `width` × `height`.
+fn render(env: &str, actions: &Path, out: &Path, width: usize, height: usize) -> Output {
+    let (w, h) = (width.to_string(), height.to_string());
+    run(&[
+        "env",
+        "render",
+        "--env",
+        env,
+        "--actions",
+        actions.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--width",
+        &w,
+        "--height",
+        &h,
+    ])
+}
+
 /// Alternating bang-bang actions, so the body moves.
 fn actions(steps: usize, dim: usize, high: f32) -> Array2<f32> {
     Array2::from_shape_fn((steps, dim), |(t, i)| {
@@ -58,20 +77,7 @@ fn env_render_writes_one_frame_per_step_at_the_tasks_rate() {
     let acts = dir.path().join("a.npy");
     write_npy(&acts, &actions(24, 6, 1.0)).unwrap();
     let gif = dir.path().join("cheetah.gif");
-    let text = ok(&run(&[
-        "env",
-        "render",
-        "--env",
-        "HalfCheetah-v5",
-        "--actions",
-        acts.to_str().unwrap(),
-        "--out",
-        gif.to_str().unwrap(),
-        "--width",
-        "64",
-        "--height",
-        "48",
-    ]));
+    let text = ok(&render("HalfCheetah-v5", &acts, &gif, 64, 48));
     assert!(text.contains("25 frames at 20.0000 fps"), "{text}");
     let frames = gif_frames(&gif);
     assert_eq!(frames.len(), 25, "the reset frame and one per step");
@@ -93,20 +99,7 @@ fn env_render_writes_one_frame_per_step_at_the_tasks_rate() {
     let acts = dir.path().join("pen.npy");
     write_npy(&acts, &actions(10, 24, 0.5)).unwrap();
     let gif = dir.path().join("pen.gif");
-    let text = ok(&run(&[
-        "env",
-        "render",
-        "--env",
-        "PenGoal-v1",
-        "--actions",
-        acts.to_str().unwrap(),
-        "--out",
-        gif.to_str().unwrap(),
-        "--width",
-        "40",
-        "--height",
-        "30",
-    ]));
+    let text = ok(&render("PenGoal-v1", &acts, &gif, 40, 30));
     assert!(text.contains("6 frames at 50.0000 fps"), "{text}");
     let frames = gif_frames(&gif);
     assert_eq!(frames.len(), 6);
@@ -114,20 +107,7 @@ fn env_render_writes_one_frame_per_step_at_the_tasks_rate() {
 
     // A still: the last frame.
     let png = dir.path().join("pen.png");
-    ok(&run(&[
-        "env",
-        "render",
-        "--env",
-        "PenGoal-v1",
-        "--actions",
-        acts.to_str().unwrap(),
-        "--out",
-        png.to_str().unwrap(),
-        "--width",
-        "40",
-        "--height",
-        "30",
-    ]));
+    ok(&render("PenGoal-v1", &acts, &png, 40, 30));
     let still = image::open(&png).unwrap();
     assert_eq!((still.width(), still.height()), (40, 30));
 }
