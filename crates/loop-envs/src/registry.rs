@@ -37,6 +37,28 @@ pub fn entries() -> Vec<Entry> {
             cost: false,
         },
     ];
+    entries.extend([
+        Entry {
+            id: native::drift::ID,
+            max_episode_steps: native::drift::MAX_EPISODE_STEPS,
+            build: || {
+                Ok(Box::new(native::Drift::new(
+                    native::DriftObservation::Relative,
+                )))
+            },
+            cost: true,
+        },
+        Entry {
+            id: native::drift::ID_LOOP,
+            max_episode_steps: native::drift::MAX_EPISODE_STEPS,
+            build: || {
+                Ok(Box::new(native::Drift::new(
+                    native::DriftObservation::State,
+                )))
+            },
+            cost: true,
+        },
+    ]);
     #[cfg(feature = "mujoco")]
     entries.extend(crate::mujoco::tasks().into_iter().map(|(id, build)| Entry {
         id,

@@ -573,7 +573,8 @@ pub struct SafeConfig {
     pub cost_threshold: f64,
     /// m: fewer safe candidates than this and ARC minimises cost instead.
     pub min_safe: usize,
-    /// Scale of the hazard penetration-depth cost on predicted observations.
+    /// Scale of the task's cost on predicted observations (Safety Gym: the hazards' penetration
+    /// depth; Drift: the environment's 0/1 cost).
     pub cost_scale: f64,
     /// Discount the H-step cost by γ^{t−1} as Algorithm 4 (appendix B.3) writes it; false sums
     /// it plainly, as the authors' code does.
@@ -855,6 +856,11 @@ pub const PRESETS: &[(&str, &str, &str)] = &[
         "safety-pointgoal1-ppo-lag-25",
         "As safety-pointgoal1-ppo-lag with Safety-Gymnasium's benchmark cost limit 25",
         include_str!("../presets/safety-pointgoal1-ppo-lag-25.toml"),
+    ),
+    (
+        "safety-drift",
+        "Drift-v0-loop (the RC car, 6-D state observation, cost outside the circle's band), 30k steps, safeARC H 8, 8 iterations",
+        include_str!("../presets/safety-drift.toml"),
     ),
     (
         "safety-cargoal1",
@@ -1622,9 +1628,12 @@ mod tests {
     #[test]
     fn presets_follow_the_authors_and_the_appendix() {
         let build = |name: &str| ConfigBuilder::new().preset(name).unwrap().build().unwrap();
-        for name in ["safety-pointgoal1", "safety-cargoal1"] {
+        for name in ["safety-pointgoal1", "safety-cargoal1", "safety-drift"] {
             assert_eq!(build(name).sac.start_steps, 10_000, "{name}");
         }
+        let drift = build("safety-drift");
+        assert_eq!(drift.env.id, "Drift-v0-loop");
+        assert_eq!(drift.safe.cost_scale, 1.0);
         assert_eq!(build("safety-pointgoal1-ppo-lag").ppo_lag.cost_limit, 1.9);
         assert_eq!(
             build("safety-pointgoal1-ppo-lag-25").ppo_lag.cost_limit,

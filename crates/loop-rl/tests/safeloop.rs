@@ -10,6 +10,10 @@ use loop_rl::{Config, ConfigBuilder};
 /// SafetyPointGoal1 (ego obs, action repeat 5; 200-step episodes) with small networks: random
 /// actions to step 100, model fits every 100 steps, a short safeARC.
 fn config(algo: &str, steps: usize) -> Config {
+    config_on("SafetyPointGoal1-v0-loop", algo, steps)
+}
+
+fn config_on(env: &str, algo: &str, steps: usize) -> Config {
     ConfigBuilder::new()
         .toml_str(&format!(
             r#"
@@ -20,7 +24,7 @@ eval_every = 200
 eval_episodes = 1
 checkpoint_every = 250
 [env]
-id = "SafetyPointGoal1-v0-loop"
+id = "{env}"
 [sac]
 actor_hidden = [32, 32]
 critic_hidden = [32, 32]
@@ -112,4 +116,30 @@ fn safeloop_runs_the_authors_adaptive_safe_arc() {
     let it = rows[0]["plan_iterations"];
     assert!((6.0..=8.0).contains(&it), "plan_iterations {it}");
     assert!(rows[0]["eval_return"].is_finite());
+}
+
+/// The RC car: its 0/1 cost (outside the circle's band) reaches the episode metrics, and safeARC
+/// plans with the same indicator on predicted states.
+#[test]
+fn safeloop_on_drift_counts_the_steps_outside_the_band() {
+    let tmp = tempfile::tempdir().unwrap();
+    let mut cfg = config_on("Drift-v0-loop", "safeloop", 400);
+    cfg.safe.cost_scale = 1.0;
+    let rows = train_to_end(&cfg, tmp.path());
+    assert_eq!(rows.len(), 2);
+    for row in &rows {
+        // 100-step episodes of at most cost 1 a step.
+        let (episode, rate) = (row["train_episode_cost"], row["train_cost_rate"]);
+        assert!((0.0..=100.0).contains(&episode), "{row:?}");
+        assert!((0.0..=1.0).contains(&rate), "{row:?}");
+        assert!((0.0..=100.0).contains(&row["eval_cost"]), "{row:?}");
+    }
+    // Uniform wheel speeds up to 10 m/s throw the car out of the band on most steps.
+    assert!(rows[0]["train_episode_cost"] > 10.0, "{:?}", rows[0]);
+    let last = &rows[1];
+    assert!(
+        last["plan_cost"].is_finite() && last["plan_cost"] >= 0.0,
+        "{last:?}"
+    );
+    assert!(last["plan_safe_candidates"] <= 20.0, "{last:?}");
 }
