@@ -32,6 +32,14 @@ if [ ! -d "$PY_DIR/gymnasium_robotics-$GR_VERSION.dist-info" ] || [ ! -f "$PY_DI
   echo "setup: installing gymnasium-robotics==$GR_VERSION (Adroit models only, --no-deps) into $PY_DIR"
   python3 -m pip install --quiet --disable-pip-version-check --no-deps --target "$PY_DIR" --upgrade "gymnasium-robotics==$GR_VERSION"
 fi
+# ROBEL's D'Claw models (robel-scenes/dclaw, dclaw/assets/dclaw3xh_valve3_v0.xml) for Claw-v1,
+# PDDM's valve-turning task. Only its files are installed (--no-deps: it would pull in an old
+# gym and transforms3d); it is never imported.
+ROBEL_VERSION=0.1.2
+if [ ! -d "$PY_DIR/robel-$ROBEL_VERSION.dist-info" ] || [ ! -f "$PY_DIR/robel/dclaw/assets/dclaw3xh_valve3_v0.xml" ]; then
+  echo "setup: installing robel==$ROBEL_VERSION (D'Claw models only, --no-deps) into $PY_DIR"
+  python3 -m pip install --quiet --disable-pip-version-check --no-deps --target "$PY_DIR" --upgrade "robel==$ROBEL_VERSION"
+fi
 # MuJoCo for mujoco-rs (=7.0.0, MuJoCo 3.17.0): the wheel ships libmujoco.so.3.17.0 only; the
 # build script wants an unversioned libmujoco.so in MUJOCO_DYNAMIC_LINK_DIR (set, absolute, by
 # .cargo/config.toml to .deps/mujoco/lib).

@@ -76,6 +76,15 @@ pub fn entries() -> Vec<Entry> {
         },
     ));
     #[cfg(feature = "mujoco")]
+    entries.extend(crate::mujoco::dclaw::tasks().into_iter().map(
+        |(id, max_episode_steps, build)| Entry {
+            id,
+            max_episode_steps,
+            build,
+            cost: false,
+        },
+    ));
+    #[cfg(feature = "mujoco")]
     entries.extend(crate::mujoco::adroit::tasks().into_iter().map(
         |(id, max_episode_steps, build)| Entry {
             id,

@@ -78,6 +78,7 @@ fn mujoco_tasks_render_frames_that_move() {
         ("HalfCheetah-v5", 30),
         ("Hopper-v5", 20),
         ("PenGoal-v1", 30),
+        ("Claw-v1", 10),
     ] {
         let mut env = make(id).unwrap();
         frames_change(id, env.as_mut(), steps);
@@ -90,6 +91,8 @@ fn mujoco_tasks_render_frames_that_move() {
 fn frame_interval_is_the_tasks_step() {
     assert_eq!(make("HalfCheetah-v5").unwrap().step_seconds(), Some(0.05));
     assert_eq!(make("PenGoal-v1").unwrap().step_seconds(), Some(0.01));
+    assert_eq!(make("Claw-v1").unwrap().step_seconds(), Some(40.0 * 0.0025));
+    assert_eq!(make("Drift-v0").unwrap().step_seconds(), Some(0.035));
     let repeated = ActionRepeat::new(make("HalfCheetah-v5").unwrap(), 5).unwrap();
     assert!((repeated.step_seconds().unwrap() - 0.25).abs() < 1e-12);
     assert_eq!(make("Pendulum-v1").unwrap().step_seconds(), None);

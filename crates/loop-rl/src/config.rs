@@ -838,6 +838,11 @@ pub const PRESETS: &[(&str, &str, &str)] = &[
         include_str!("../presets/pengoal.toml"),
     ),
     (
+        "claw",
+        "Claw-v1 (PDDM's D'Claw turning a valve, 500-step episodes), 100k steps, Table 3 ARC settings",
+        include_str!("../presets/claw.toml"),
+    ),
+    (
         "invertedpendulum",
         "InvertedPendulum-v5, 10k steps",
         include_str!("../presets/invertedpendulum.toml"),
@@ -1641,6 +1646,7 @@ mod tests {
         );
         assert_eq!(build("swimmer").env.id, "SwimmerFixed-v5");
         assert_eq!(build("pengoal").env.id, "PenGoal-v1");
+        assert_eq!(build("claw").env.id, "Claw-v1");
     }
 
     #[test]

@@ -14,6 +14,7 @@
 
 pub mod adroit;
 mod ant;
+pub mod dclaw;
 mod humanoid;
 mod inverted_pendulum;
 mod locomotion;
