@@ -11,9 +11,27 @@ pub struct Entry {
     /// The episode length that [`make`] enforces with [`TimeLimit`].
     pub max_episode_steps: usize,
     /// Builds the task without wrappers.
-    pub build: fn() -> Result<Box<dyn Env>, EnvError>,
+    pub build: Builder,
     /// Whether steps carry a safety cost (training loops then log episode costs).
     pub cost: bool,
+}
+
+/// Builds a task without wrappers.
+pub type Builder = fn() -> Result<Box<dyn Env>, EnvError>;
+
+/// Registry entries from (id, episode length, builder) triples.
+fn entries_of<const N: usize>(
+    tasks: [(&'static str, usize, Builder); N],
+    cost: bool,
+) -> impl Iterator<Item = Entry> {
+    tasks
+        .into_iter()
+        .map(move |(id, max_episode_steps, build)| Entry {
+            id,
+            max_episode_steps,
+            build,
+            cost,
+        })
 }
 
 fn boxed<E: Env + Default + 'static>() -> Result<Box<dyn Env>, EnvError> {
@@ -37,28 +55,23 @@ pub fn entries() -> Vec<Entry> {
             cost: false,
         },
     ];
-    entries.extend([
-        Entry {
-            id: native::drift::ID,
-            max_episode_steps: native::drift::MAX_EPISODE_STEPS,
-            build: || {
-                Ok(Box::new(native::Drift::new(
-                    native::DriftObservation::Relative,
-                )))
-            },
-            cost: true,
-        },
-        Entry {
-            id: native::drift::ID_LOOP,
-            max_episode_steps: native::drift::MAX_EPISODE_STEPS,
-            build: || {
+    let drift: [(&'static str, usize, Builder); 2] = [
+        (native::drift::ID, native::drift::MAX_EPISODE_STEPS, || {
+            Ok(Box::new(native::Drift::new(
+                native::DriftObservation::Relative,
+            )))
+        }),
+        (
+            native::drift::ID_LOOP,
+            native::drift::MAX_EPISODE_STEPS,
+            || {
                 Ok(Box::new(native::Drift::new(
                     native::DriftObservation::State,
                 )))
             },
-            cost: true,
-        },
-    ]);
+        ),
+    ];
+    entries.extend(entries_of(drift, true));
     #[cfg(feature = "mujoco")]
     entries.extend(crate::mujoco::tasks().into_iter().map(|(id, build)| Entry {
         id,
@@ -67,32 +80,11 @@ pub fn entries() -> Vec<Entry> {
         cost: false,
     }));
     #[cfg(feature = "mujoco")]
-    entries.extend(crate::mujoco::safety::tasks().into_iter().map(
-        |(id, max_episode_steps, build)| Entry {
-            id,
-            max_episode_steps,
-            build,
-            cost: true,
-        },
-    ));
-    #[cfg(feature = "mujoco")]
-    entries.extend(crate::mujoco::dclaw::tasks().into_iter().map(
-        |(id, max_episode_steps, build)| Entry {
-            id,
-            max_episode_steps,
-            build,
-            cost: false,
-        },
-    ));
-    #[cfg(feature = "mujoco")]
-    entries.extend(crate::mujoco::adroit::tasks().into_iter().map(
-        |(id, max_episode_steps, build)| Entry {
-            id,
-            max_episode_steps,
-            build,
-            cost: false,
-        },
-    ));
+    {
+        entries.extend(entries_of(crate::mujoco::safety::tasks(), true));
+        entries.extend(entries_of(crate::mujoco::adroit::tasks(), false));
+        entries.extend(entries_of(crate::mujoco::dclaw::tasks(), false));
+    }
     entries
 }
 
