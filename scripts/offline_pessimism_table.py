@@ -3,7 +3,8 @@
 scripts/offline_reference_runs.sh re-planned: for each RUNS/<task>-<kind>/<learner>/<seed>, the
 base learner's and LOOP's normalised scores on the same validation episodes
 (RUN/pessimism/sweep.md), under planner.pessimism = member-variance and particle-std, at Table 4's
-1/η and at 1/η / 28, and how many pairs each column improves over the base.
+1/η and at 1/η / 28, and for each column how many pairs it lifts above the base and the mean
+change in points.
 
 usage: scripts/offline_pessimism_table.py RUNS_DIR
 """
@@ -57,19 +58,24 @@ def main():
           "particle-std, 1/η | member-variance, 1/η / 28 | particle-std, 1/η / 28 |")
     print("|---|---|---|---|---|---|---|---|")
     better = {c: 0 for c in COLUMNS}
+    gains = {c: [] for c in COLUMNS}
     for dataset, learner, seed, base, cols, setting in found:
         name = learner.removeprefix("loop-").upper()
         cells = []
         for c in COLUMNS:
             v = cols[c]
             cells.append("—" if v is None else f"{v[0]:.1f}")
-            if v is not None and v[0] > base:
-                better[c] += 1
+            if v is not None:
+                better[c] += v[0] > base
+                gains[c].append(v[0] - base)
         print(f"| {dataset} | {name} ({setting}) | {seed} | {base:.1f} | " + " | ".join(cells) + " |")
     n = len(found)
     print()
     for (stat, scaled), k in better.items():
-        print(f"{stat}, 1/η{' / 28' if scaled else ''}: above the base in {k} of {n}")
+        g = gains[(stat, scaled)]
+        mean = sum(g) / len(g) if g else float("nan")
+        print(f"{stat}, 1/η{' / 28' if scaled else ''}: above the base in {k} of {n}, "
+              f"mean LOOP - base {mean:+.2f} points")
 
 
 if __name__ == "__main__":
