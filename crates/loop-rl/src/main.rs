@@ -1055,15 +1055,13 @@ fn init_log(path: &Path) -> anyhow::Result<()> {
 }
 
 fn cmd_env_list() -> anyhow::Result<()> {
-    println!(
-        "{:<28} {:>7} {:>7} {:>28} {:>8}",
-        "id", "obs_dim", "act_dim", "action bounds", "max_steps"
-    );
+    // Rows first, so that the bounds column is as wide as its widest entry.
+    let mut rows = Vec::new();
     for entry in loop_envs::registry::entries() {
         let env = match (entry.build)() {
             Ok(env) => env,
             Err(e) => {
-                println!("{:<28} unavailable: {e}", entry.id);
+                rows.push(Err(format!("{:<28} unavailable: {e}", entry.id)));
                 continue;
             }
         };
@@ -1077,14 +1075,31 @@ fn cmd_env_list() -> anyhow::Result<()> {
         } else {
             format!("{:?}..{:?}", f32s(lo), f32s(hi))
         };
-        println!(
-            "{:<28} {:>7} {:>7} {:>28} {:>8}",
+        rows.push(Ok((
             entry.id,
             spec.obs_dim(),
             spec.act_dim(),
             bounds,
-            entry.max_episode_steps
-        );
+            entry.max_episode_steps,
+        )));
+    }
+    let width = rows
+        .iter()
+        .filter_map(|r| r.as_ref().ok().map(|r| r.3.chars().count()))
+        .chain([13])
+        .max()
+        .unwrap_or(13);
+    println!(
+        "{:<28} {:>7} {:>7} {:>width$} {:>8}",
+        "id", "obs_dim", "act_dim", "action bounds", "max_steps"
+    );
+    for row in rows {
+        match row {
+            Ok((id, obs, act, bounds, steps)) => {
+                println!("{id:<28} {obs:>7} {act:>7} {bounds:>width$} {steps:>8}")
+            }
+            Err(line) => println!("{line}"),
+        }
     }
     Ok(())
 }
