@@ -1055,7 +1055,7 @@ fn init_log(path: &Path) -> anyhow::Result<()> {
 }
 
 fn cmd_env_list() -> anyhow::Result<()> {
-    // Rows first, so that the bounds column is as wide as its widest entry.
+    // Rows first, so that the bounds column can widen for its widest entry.
     let mut rows = Vec::new();
     for entry in loop_envs::registry::entries() {
         let env = match (entry.build)() {
@@ -1083,12 +1083,11 @@ fn cmd_env_list() -> anyhow::Result<()> {
             entry.max_episode_steps,
         )));
     }
+    // 28 as before, wider only when some task's bounds need it.
     let width = rows
         .iter()
         .filter_map(|r| r.as_ref().ok().map(|r| r.3.chars().count()))
-        .chain([13])
-        .max()
-        .unwrap_or(13);
+        .fold(28, usize::max);
     println!(
         "{:<28} {:>7} {:>7} {:>width$} {:>8}",
         "id", "obs_dim", "act_dim", "action bounds", "max_steps"
