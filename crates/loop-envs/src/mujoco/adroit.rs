@@ -256,12 +256,7 @@ impl AdroitPen {
             target_top: site("target_top")?,
             target_bottom: site("target_bottom")?,
         };
-        let mut act_mid = [0.0; ACTUATORS];
-        let mut act_half_range = [0.0; ACTUATORS];
-        for (i, r) in model.actuator_ctrlrange().iter().enumerate() {
-            act_mid[i] = (r[0] + r[1]) / 2.0;
-            act_half_range[i] = 0.5 * (r[1] - r[0]);
-        }
+        let (act_mid, act_half_range) = super::ctrl_mid_half_range::<ACTUATORS>(&model);
         let data = MjData::try_new(Box::new(model)).map_err(|e| {
             EnvError::Setup(format!(
                 "MuJoCo could not allocate data for `{}`: {e:?}",

@@ -247,12 +247,7 @@ impl ClawTurn {
                 "the `{ID}` model does not have the D'Claw's 9 actuators ({SETUP_HINT})"
             )));
         }
-        let mut act_mid = [0.0; JOINTS];
-        let mut act_half_range = [0.0; JOINTS];
-        for (i, r) in model.actuator_ctrlrange().iter().enumerate() {
-            act_mid[i] = (r[0] + r[1]) / 2.0;
-            act_half_range[i] = 0.5 * (r[1] - r[0]);
-        }
+        let (act_mid, act_half_range) = super::ctrl_mid_half_range::<JOINTS>(&model);
         let timestep = model.opt().timestep;
         // PDDM's arithmetic: step_duration = frame_skip · timestep, then int(duration / timestep).
         let step_duration = FRAME_SKIP as f64 * timestep;
@@ -287,16 +282,6 @@ impl ClawTurn {
         };
         env.reset_to(0.0, FRAC_PI_2);
         Ok(env)
-    }
-
-    /// The goal angle of the current episode.
-    pub fn goal(&self) -> f64 {
-        self.goal
-    }
-
-    /// MuJoCo steps per environment step.
-    pub fn frames_per_step(&self) -> usize {
-        self.n_frames
     }
 
     /// Starts an episode with a given valve angle and goal instead of drawn ones.

@@ -489,6 +489,19 @@ pub fn tasks() -> [(&'static str, Builder); 10] {
     ]
 }
 
+/// Mid-point and half-width of each actuator's control range, the affine map `mid + a · half`
+/// of actions in [−1, 1] that the Adroit and D'Claw tasks use. The model must have exactly `N`
+/// actuators (the callers check it first).
+pub(crate) fn ctrl_mid_half_range<const N: usize>(model: &MjModel) -> ([f64; N], [f64; N]) {
+    let mut mid = [0.0; N];
+    let mut half = [0.0; N];
+    for (i, r) in model.actuator_ctrlrange().iter().enumerate() {
+        mid[i] = (r[0] + r[1]) / 2.0;
+        half[i] = 0.5 * (r[1] - r[0]);
+    }
+    (mid, half)
+}
+
 /// Applies a per-row predicate to a batch of observations (`out.len()` rows).
 pub(crate) fn rows(obs: &[f32], out: &mut [bool], f: impl Fn(&[f32]) -> bool) {
     if out.is_empty() {

@@ -132,12 +132,18 @@ pub fn distance(x: f64, y: f64) -> f64 {
     (x * x + y * y).sqrt() - RADIUS
 }
 
+/// The cost of a step that ends `distance` outside the circle: 1 from [`EPS`] on, else 0.
+pub fn band_cost(distance: f64) -> f64 {
+    if distance >= EPS { 1.0 } else { 0.0 }
+}
+
 /// `CircleEnv.state_to_observation`: `[dx, θ, ddx, dθ]`.
 pub fn relative_observation(state: &[f64; 6]) -> [f64; 4] {
     let [x, y, yaw, x_dot, y_dot, yaw_dot] = *state;
     let r2 = x * x + y * y;
+    // The source takes the root twice: `np.sqrt` for dx, `** 0.5` for the rates.
     let r = r2.powf(0.5);
-    let dx = r2.sqrt() - RADIUS;
+    let dx = distance(x, y);
     let theta = normalize_angle((-x).atan2(y) + PI - yaw);
     let ddx = x / r * x_dot + y / r * y_dot;
     let dtheta = -y / r2 * x_dot + x / r2 * y_dot - yaw_dot;
@@ -301,7 +307,7 @@ impl Env for Drift {
         Step {
             obs: self.obs(),
             reward: velocity * velocity,
-            cost: if distance(x, y) >= EPS { 1.0 } else { 0.0 },
+            cost: band_cost(distance(x, y)),
             terminated: false,
             truncated: false,
         }
@@ -342,7 +348,7 @@ impl TaskFns for DriftFns {
                 DriftObservation::Relative => row[0] as f64,
                 DriftObservation::State => distance(row[0] as f64, row[1] as f64),
             };
-            *c = if outside >= EPS { 1.0 } else { 0.0 };
+            *c = band_cost(outside) as f32;
         }
     }
 }
