@@ -7,15 +7,12 @@
 
 mod common;
 
-use std::path::PathBuf;
-
 use loop_envs::Env;
 use loop_envs::make;
 use loop_envs::mujoco::adroit::{
     AdroitPen, OBS_DIM, OBS_PEN_HEIGHT, PEN_GOAL_EPISODE_STEPS, PenTask,
 };
 use ndarray::{Array1, Array2};
-use ndarray_npy::read_npy;
 
 struct Reference {
     goal: [f64; 4],
@@ -26,17 +23,14 @@ struct Reference {
 }
 
 fn reference(case: &str) -> Reference {
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("testdata/adroit")
-        .join(case);
-    let load = |what: &str| dir.join(format!("{what}.npy"));
-    let goal: Array1<f64> = read_npy(load("goal_quat")).unwrap();
+    let f = common::Fixtures::new("adroit", case);
+    let goal: Array1<f64> = f.load("goal_quat");
     Reference {
         goal: goal.to_vec().try_into().unwrap(),
-        actions: read_npy(load("actions")).unwrap(),
-        obs: read_npy(load("obs")).unwrap(),
-        reward: read_npy(load("reward")).unwrap(),
-        dropped: read_npy(load("dropped")).unwrap(),
+        actions: f.load("actions"),
+        obs: f.load("obs"),
+        reward: f.load("reward"),
+        dropped: f.load("dropped"),
     }
 }
 

@@ -7,13 +7,10 @@
 
 mod common;
 
-use std::path::PathBuf;
-
 use loop_envs::Env;
 use loop_envs::make;
 use loop_envs::mujoco::dclaw::{ClawTurn, EPISODE_STEPS, ID, OBS_DIM};
 use ndarray::{Array1, Array2};
-use ndarray_npy::read_npy;
 
 const CASES: [&str; 3] = ["random", "slow", "near"];
 
@@ -27,18 +24,15 @@ struct Reference {
 }
 
 fn reference(case: &str) -> Reference {
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("testdata/claw")
-        .join(case);
-    let load = |what: &str| dir.join(format!("{what}.npy"));
-    let start: Array1<f64> = read_npy(load("start")).unwrap();
+    let f = common::Fixtures::new("claw", case);
+    let start: Array1<f64> = f.load("start");
     Reference {
         start: start.to_vec(),
-        actions: read_npy(load("actions")).unwrap(),
-        obs: read_npy(load("obs")).unwrap(),
-        reward: read_npy(load("reward")).unwrap(),
-        qpos: read_npy(load("qpos")).unwrap(),
-        qvel: read_npy(load("qvel")).unwrap(),
+        actions: f.load("actions"),
+        obs: f.load("obs"),
+        reward: f.load("reward"),
+        qpos: f.load("qpos"),
+        qvel: f.load("qvel"),
     }
 }
 

@@ -8,12 +8,11 @@
 //! integrator takes the same steps, since a different step sequence would differ by about its
 //! tolerance, 1e-3.
 
-use std::path::PathBuf;
+mod common;
 
 use loop_envs::make;
 use loop_envs::native::drift::{EPS, ID, ID_LOOP, MAX_EPISODE_STEPS};
 use ndarray::{Array1, Array2};
-use ndarray_npy::read_npy;
 
 const CASES: [&str; 4] = ["reset", "circle", "rest", "reverse"];
 
@@ -27,18 +26,15 @@ struct Reference {
 }
 
 fn reference(case: &str) -> Reference {
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("testdata/drift")
-        .join(case);
-    let load = |what: &str| dir.join(format!("{what}.npy"));
-    let state0: Array1<f64> = read_npy(load("state0")).unwrap();
+    let f = common::Fixtures::new("drift", case);
+    let state0: Array1<f64> = f.load("state0");
     Reference {
         state0: state0.to_vec(),
-        actions: read_npy(load("actions")).unwrap(),
-        states: read_npy(load("states")).unwrap(),
-        obs: read_npy(load("obs")).unwrap(),
-        reward: read_npy(load("reward")).unwrap(),
-        dist: read_npy(load("dist")).unwrap(),
+        actions: f.load("actions"),
+        states: f.load("states"),
+        obs: f.load("obs"),
+        reward: f.load("reward"),
+        dist: f.load("dist"),
     }
 }
 

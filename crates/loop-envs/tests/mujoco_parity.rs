@@ -8,11 +8,8 @@
 
 mod common;
 
-use std::path::PathBuf;
-
 use loop_envs::make;
 use ndarray::{Array1, Array2};
-use ndarray_npy::read_npy;
 
 struct Reference {
     state: Vec<f64>,
@@ -24,19 +21,16 @@ struct Reference {
 }
 
 fn reference(id: &str) -> Reference {
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("testdata/mujoco")
-        .join(id);
-    let load = |what: &str| dir.join(format!("{what}.npy"));
-    let qpos: Array1<f64> = read_npy(load("qpos")).unwrap();
-    let qvel: Array1<f64> = read_npy(load("qvel")).unwrap();
+    let f = common::Fixtures::new("mujoco", id);
+    let qpos: Array1<f64> = f.load("qpos");
+    let qvel: Array1<f64> = f.load("qvel");
     Reference {
         state: qpos.iter().chain(qvel.iter()).copied().collect(),
-        actions: read_npy(load("actions")).unwrap(),
-        obs: read_npy(load("obs")).unwrap(),
-        reward: read_npy(load("reward")).unwrap(),
-        terminated: read_npy(load("terminated")).unwrap(),
-        truncated: read_npy(load("truncated")).unwrap(),
+        actions: f.load("actions"),
+        obs: f.load("obs"),
+        reward: f.load("reward"),
+        terminated: f.load("terminated"),
+        truncated: f.load("truncated"),
     }
 }
 
