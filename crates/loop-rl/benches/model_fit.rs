@@ -19,8 +19,9 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+use loop_rl::buffer::Transitions;
 use loop_rl::config::ModelConfig;
-use loop_rl::model::{DynamicsModel, FitReport, Transitions};
+use loop_rl::model::{DynamicsModel, FitReport};
 use rand::{Rng, SeedableRng};
 use rand_distr::StandardNormal;
 use rand_pcg::Pcg64;

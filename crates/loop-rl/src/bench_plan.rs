@@ -8,7 +8,8 @@
 
 use crate::config::{ModelConfig, PlannerConfig};
 use crate::error::{Error, Result};
-use crate::model::{DynamicsModel, ModelDynamics, Normaliser};
+use crate::model::{DynamicsModel, ModelDynamics};
+use crate::normalise::Normaliser;
 use crate::plan::{ActorWorkspace, CriticValue, CriticWorkspace, DeterministicActor, Planner};
 use loop_envs::NeverTerminal;
 use loop_nn::{Device, TanhGaussian, TwinQ};

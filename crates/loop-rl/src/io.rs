@@ -12,6 +12,7 @@ use std::path::{Path, PathBuf};
 use ndarray::{Array, Dimension};
 use ndarray_npy::npy::header::Header;
 use ndarray_npy::{NpzWriter, ReadNpyError, ReadNpyExt, ReadableElement, WritableElement};
+use serde::{Deserialize, Serialize};
 use zip::{CompressionMethod, ZipArchive};
 
 use crate::error::{Error, IoContext, Result};
@@ -787,6 +788,19 @@ fn exchange(a: &Path, b: &Path) -> std::io::Result<()> {
 #[cfg(not(target_os = "linux"))]
 fn exchange(_: &Path, _: &Path) -> std::io::Result<()> {
     Err(std::io::Error::from(std::io::ErrorKind::Unsupported))
+}
+
+/// Reads a JSON part of a checkpoint (what a learner's `save` wrote).
+pub fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T> {
+    let text = std::fs::read_to_string(path).at(path)?;
+    serde_json::from_str(&text)
+        .map_err(|e| Error::Input(format!("{}: corrupt checkpoint file ({e})", path.display())))
+}
+
+/// Writes a JSON part of a checkpoint.
+pub fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<()> {
+    let text = serde_json::to_string(value).expect("checkpoint state serialises");
+    std::fs::write(path, text).at(path)
 }
 
 #[cfg(test)]

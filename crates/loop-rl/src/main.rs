@@ -337,7 +337,7 @@ fn cmd_dataset_info(args: DatasetInfoArgs) -> anyhow::Result<()> {
 }
 
 fn cmd_dataset_make(args: DatasetMakeArgs) -> anyhow::Result<()> {
-    use loop_rl::data::make::{Kind, MakeSpec, make};
+    use loop_rl::train::make_dataset::{Kind, MakeSpec, make};
     let flags: Vec<(&str, toml::Value)> = vec![
         ("env.id", args.env.clone().into()),
         ("run.algo", "sac".into()),

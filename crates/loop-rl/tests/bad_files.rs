@@ -533,7 +533,7 @@ fn a_model_json_claiming_a_network_larger_than_its_weights_is_refused() {
     let dir = tempfile::tempdir().unwrap();
     let n = 300;
     let f = |i: usize, k: usize| ((i * 7 + k * 3) as f32 * 0.37).sin();
-    let data = loop_rl::data::TransitionData {
+    let data = loop_rl::buffer::TransitionData {
         obs_dim: 3,
         act_dim: 1,
         obs: (0..n * 3).map(|j| f(j / 3, j % 3)).collect(),

@@ -320,8 +320,8 @@ fn golden_runs_reproduce_their_recorded_metrics() {
                     .collect()
             };
             let header = |csv: &str| csv.lines().next().unwrap().to_string();
-            assert_eq!(header(&got), header(&want), "{}: columns", g.name);
-            assert_eq!(shape(&got), shape(&want), "{}: rows", g.name);
+            assert_eq!(header(&got), header(want), "{}: columns", g.name);
+            assert_eq!(shape(&got), shape(want), "{}: rows", g.name);
             uncompared.push(g.name);
         }
     }

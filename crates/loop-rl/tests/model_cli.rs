@@ -3,10 +3,11 @@
 
 mod model_common;
 
+use loop_rl::buffer::TransitionData;
 use loop_rl::config::Config;
 use loop_rl::io::Npz;
 use loop_rl::model::DynamicsModel;
-use loop_rl::model::cli::{TransitionData, eval_command, fit_command, open_loop_mse};
+use loop_rl::model::cli::{eval_command, fit_command, open_loop_mse};
 use model_common::{random_transitions, small_config};
 use ndarray::{Array1, Array2};
 

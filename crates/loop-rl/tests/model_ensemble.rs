@@ -7,8 +7,9 @@ mod model_common;
 
 use loop_nn::{Device, Tensor, force_generic};
 use loop_rl::Seeds;
+use loop_rl::buffer::TransitionData;
 use loop_rl::config::ModelConfig;
-use loop_rl::model::cli::{TransitionData, one_step_mse};
+use loop_rl::model::cli::one_step_mse;
 use loop_rl::model::{DynamicsModel, FitReport, FitStop, Members};
 use model_common::{random_transitions, small_config};
 use rand::SeedableRng;
@@ -459,7 +460,7 @@ fn bad_input_is_a_clear_error() {
         .to_string();
     assert!(err.contains("expected [3 members x 4 rows x 3]"), "{err}");
     // Too few transitions for a hold-out.
-    let tiny = loop_rl::model::Transitions {
+    let tiny = loop_rl::buffer::Transitions {
         obs: &data.obs[..3 * 3],
         actions: &data.actions[..3],
         rewards: &data.rewards[..3],
@@ -471,7 +472,7 @@ fn bad_input_is_a_clear_error() {
         .to_string();
     assert!(err.contains("hold-out"), "{err}");
     // Mismatched lengths name the array.
-    let bad = loop_rl::model::Transitions {
+    let bad = loop_rl::buffer::Transitions {
         obs: &data.obs[..30],
         actions: &data.actions[..9],
         rewards: &data.rewards[..10],

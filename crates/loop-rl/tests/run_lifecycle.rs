@@ -799,10 +799,10 @@ impl loop_rl::agents::OfflineAgent for DivergeAt {
     fn metric_columns(&self) -> Vec<&'static str> {
         self.inner.metric_columns()
     }
-    fn check_data(&self, data: &loop_rl::data::TransitionData) -> loop_rl::Result<()> {
+    fn check_data(&self, data: &loop_rl::buffer::TransitionData) -> loop_rl::Result<()> {
         self.inner.check_data(data)
     }
-    fn update(&mut self, data: &loop_rl::data::TransitionData) -> loop_rl::Result<()> {
+    fn update(&mut self, data: &loop_rl::buffer::TransitionData) -> loop_rl::Result<()> {
         self.updates += 1;
         if self.updates == self.at {
             return Err(loop_rl::Error::Input("the test critic loss is NaN".into()));

@@ -126,7 +126,8 @@ fn copy_dir(from: &std::path::Path, to: &std::path::Path) {
 fn a_fixed_temperature_stays_fixed_through_updates() {
     // The safety presets run with `sac.learn_alpha = false`: α must stay exp(init_log_alpha)
     // while critics and actor learn; with the default rule the same updates move it.
-    use loop_rl::agents::{SacAgent, Transition};
+    use loop_rl::agents::SacAgent;
+    use loop_rl::buffer::Transition;
     use loop_rl::config::SacConfig;
     let space = loop_envs::BoxSpace::uniform(2, -1.0, 1.0);
     let alpha_after = |learn: bool| {

@@ -16,15 +16,15 @@ use serde::{Deserialize, Serialize};
 
 use super::{OfflineAgent, finite_loss, nn};
 use crate::buffer::Batch;
+use crate::buffer::TransitionData;
 use crate::config::{CrrConfig, TerminalQ};
-use crate::data::TransitionData;
 use crate::error::{Error, Result};
+use crate::io::{read_json, write_json};
 use crate::plan::{
     Actor as _, ActorWorkspace, CriticValue, CriticWorkspace, DeterministicActor, Value as _,
 };
 use crate::report::Row;
 use crate::seeding::Seeds;
-use crate::train::checkpoint::{read_json, write_json};
 
 /// The CRR weight of each advantage.
 pub fn crr_weights(advantages: &[f32], cfg: &CrrConfig) -> Vec<f32> {

@@ -17,14 +17,14 @@ use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 
 use super::OfflineAgent;
+use crate::buffer::TransitionData;
 use crate::config::{Config, PlannerConfig, TerminalQ};
-use crate::data::TransitionData;
 use crate::error::{Error, Result};
+use crate::io::{read_json, write_json};
 use crate::model::{DynamicsModel, ModelDynamics, PredictWorkspace};
 use crate::plan::{Actor, Planner, Value};
 use crate::report::Row;
 use crate::seeding::Seeds;
-use crate::train::checkpoint::{read_json, write_json};
 
 /// The base learner as the planner's actor and terminal value: both borrow it for one call.
 struct Base<'a>(RefCell<&'a mut dyn OfflineAgent>);

@@ -23,18 +23,20 @@ use rand::Rng;
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 
+use super::Agent;
 use super::sac::SacAgent;
-use super::{Agent, Transition};
+use crate::buffer::Transition;
+use crate::buffer::Transitions;
 use crate::config::{Config, PlannerConfig, PlannerKind};
 use crate::error::{Error, Result};
-use crate::model::{DynamicsModel, ModelDynamics, PredictWorkspace, Transitions};
+use crate::io::{read_json, write_json};
+use crate::model::{DynamicsModel, ModelDynamics, PredictWorkspace};
 use crate::plan::{
     Actor as _, ActorWorkspace, CriticValue, CriticWorkspace, DeterministicActor, NoActor, Planner,
     ZeroValue,
 };
 use crate::report::Row;
 use crate::seeding::Seeds;
-use crate::train::checkpoint::{read_json, write_json};
 
 /// Which of the planning agents.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

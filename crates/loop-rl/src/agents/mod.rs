@@ -19,6 +19,7 @@ pub use sac::SacAgent;
 
 use std::path::Path;
 
+use crate::buffer::Transition;
 use crate::config::Config;
 use crate::error::{Error, Result};
 use crate::report::Row;
@@ -148,7 +149,7 @@ pub trait OfflineAgent {
     /// The columns this agent adds to `metrics.csv`.
     fn metric_columns(&self) -> Vec<&'static str>;
     /// Checks that the dataset fits this agent's task (dimensions, action bounds).
-    fn check_data(&self, data: &crate::data::TransitionData) -> Result<()>;
+    fn check_data(&self, data: &crate::buffer::TransitionData) -> Result<()>;
     /// Gradient steps at the start of `run.steps` that train a part the policy builds on (PLAS's
     /// VAE) and not the policy: the loop does not evaluate before they are done.
     fn pretrain_steps(&self) -> usize {
@@ -156,12 +157,12 @@ pub trait OfflineAgent {
     }
     /// Work before the first gradient step of a fresh run (LOOP: fitting the ensemble on
     /// `data`); returns a line for the log when there was some. The loop checkpoints after it.
-    fn prepare(&mut self, data: &crate::data::TransitionData) -> Result<Option<String>> {
+    fn prepare(&mut self, data: &crate::buffer::TransitionData) -> Result<Option<String>> {
         let _ = data;
         Ok(None)
     }
     /// One gradient step on a minibatch of `data`.
-    fn update(&mut self, data: &crate::data::TransitionData) -> Result<()>;
+    fn update(&mut self, data: &crate::buffer::TransitionData) -> Result<()>;
     /// The deterministic action for evaluation; `new_episode` says `obs` starts an episode.
     fn act_eval(&mut self, obs: &[f64], new_episode: bool, action: &mut [f32]) -> Result<()>;
     /// Other deterministic policies the loop evaluates on the same episodes, by the metrics
@@ -209,20 +210,6 @@ pub trait OfflineAgent {
     /// Networks, optimiser moments and random streams.
     fn save(&self, dir: &Path) -> Result<()>;
     fn load(&mut self, dir: &Path) -> Result<()>;
-}
-
-/// One environment transition, as the agent sees it.
-#[derive(Debug, Clone, Copy)]
-pub struct Transition<'a> {
-    pub obs: &'a [f64],
-    pub action: &'a [f32],
-    pub reward: f64,
-    pub cost: f64,
-    pub next_obs: &'a [f64],
-    /// Terminal: no bootstrap past `next_obs`.
-    pub terminated: bool,
-    /// Cut by the time limit: bootstrap as usual.
-    pub truncated: bool,
 }
 
 /// An agent of the online loop.

@@ -24,13 +24,13 @@ use serde::{Deserialize, Serialize};
 
 use super::{OfflineAgent, finite_loss, nn};
 use crate::buffer::Batch;
+use crate::buffer::TransitionData;
 use crate::config::{PlasConfig, TerminalQ};
-use crate::data::TransitionData;
 use crate::error::{Error, Result};
+use crate::io::{read_json, write_json};
 use crate::plan::{CriticValue, CriticWorkspace, Value as _};
 use crate::report::Row;
 use crate::seeding::Seeds;
-use crate::train::checkpoint::{read_json, write_json};
 
 #[derive(Debug, Clone, Default, Serialize, Deserialize)]
 struct Stats {

@@ -21,139 +21,14 @@ use rand_distr::{Distribution, StandardNormal};
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 
-use super::{Agent, Transition, finite_loss, nn};
+use super::{Agent, finite_loss, nn};
+use crate::buffer::{Rollout, SegmentEnd, Transition, gae};
 use crate::config::PpoLagConfig;
 use crate::error::{Error, Result};
+use crate::io::{read_json, write_json};
+use crate::normalise::RunningNormaliser;
 use crate::report::Row;
 use crate::seeding::Seeds;
-use crate::train::checkpoint::{read_json, write_json};
-
-/// Running observation statistics with OmniSafe's semantics: the first observation is passed
-/// through unchanged, later ones are `(x − mean) / max(std, 0.01)` with the sample std.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct ObsNormalizer {
-    count: u64,
-    mean: Vec<f64>,
-    sumsq: Vec<f64>,
-}
-
-impl ObsNormalizer {
-    pub fn new(dim: usize) -> Self {
-        Self {
-            count: 0,
-            mean: vec![0.0; dim],
-            sumsq: vec![0.0; dim],
-        }
-    }
-
-    /// Adds `x` to the statistics.
-    pub fn push(&mut self, x: &[f64]) {
-        self.count += 1;
-        if self.count == 1 {
-            self.mean.copy_from_slice(x);
-            return;
-        }
-        let n = self.count as f64;
-        for ((m, s), v) in self.mean.iter_mut().zip(&mut self.sumsq).zip(x) {
-            let old = *m;
-            *m += (v - old) / n;
-            *s += (v - old) * (v - *m);
-        }
-    }
-
-    /// `x` normalised with the statistics so far, into `out`.
-    pub fn normalize(&self, x: &[f64], out: &mut [f32]) {
-        if self.count <= 1 {
-            for (o, v) in out.iter_mut().zip(x) {
-                *o = *v as f32;
-            }
-            return;
-        }
-        let n1 = (self.count - 1) as f64;
-        for (((o, v), m), s) in out.iter_mut().zip(x).zip(&self.mean).zip(&self.sumsq) {
-            let std = (s / n1).sqrt().max(1e-2);
-            *o = ((v - m) / std) as f32;
-        }
-    }
-}
-
-/// Generalised advantage estimates and value targets (advantage + value) of one epoch. Step `t`
-/// has reward `rewards[t]` and value `values[t]`; `ends` lists the steps after which a segment
-/// stops (episode end or epoch cut) with the value to bootstrap from there (0 when terminated).
-/// Every step belongs to the segment of the first end at or after it.
-pub fn gae(
-    rewards: &[f64],
-    values: &[f32],
-    ends: &[SegmentEnd],
-    gamma: f64,
-    lambda: f64,
-) -> (Vec<f64>, Vec<f64>) {
-    let n = rewards.len();
-    let mut adv = vec![0.0; n];
-    let mut start = 0;
-    for end in ends {
-        let mut next_value = end.value as f64;
-        let mut running = 0.0;
-        for t in (start..=end.step).rev() {
-            let v = values[t] as f64;
-            let delta = rewards[t] + gamma * next_value - v;
-            running = delta + gamma * lambda * running;
-            adv[t] = running;
-            next_value = v;
-        }
-        start = end.step + 1;
-    }
-    let targets = adv.iter().zip(values).map(|(a, v)| a + *v as f64).collect();
-    (adv, targets)
-}
-
-/// Where a segment of the epoch stops, and the reward and cost values to bootstrap from.
-#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
-pub struct SegmentEnd {
-    pub step: usize,
-    pub value: f32,
-    pub cost_value: f32,
-}
-
-/// The unfinished epoch. `act` appends a row of observation, action, log-density and values;
-/// the `observe` that follows completes it with the reward and cost.
-#[derive(Debug, Clone, Default, Serialize, Deserialize)]
-struct Rollout {
-    /// Normalised observations `[n, obs_dim]`, as the policy saw them.
-    obs: Vec<f32>,
-    /// The unclipped Gaussian samples `[n, act_dim]` (the environment got them clipped).
-    actions: Vec<f32>,
-    log_probs: Vec<f32>,
-    values: Vec<f32>,
-    cost_values: Vec<f32>,
-    rewards: Vec<f64>,
-    costs: Vec<f64>,
-    ends: Vec<SegmentEnd>,
-}
-
-impl Rollout {
-    /// Completed steps.
-    fn len(&self) -> usize {
-        self.rewards.len()
-    }
-
-    /// Whether `act` has started a step that `observe` has not completed.
-    fn pending(&self) -> bool {
-        self.log_probs.len() > self.rewards.len()
-    }
-
-    /// Empties the rollout, keeping its capacity.
-    fn clear(&mut self) {
-        self.obs.clear();
-        self.actions.clear();
-        self.log_probs.clear();
-        self.values.clear();
-        self.cost_values.clear();
-        self.rewards.clear();
-        self.costs.clear();
-        self.ends.clear();
-    }
-}
 
 /// Running sums of the update statistics since the last evaluation.
 #[derive(Debug, Clone, Default, Serialize, Deserialize)]
@@ -173,7 +48,7 @@ struct Stats {
 struct PpoState {
     act_rng: Pcg64,
     shuffle_rng: Pcg64,
-    normalizer: ObsNormalizer,
+    normalizer: RunningNormaliser,
     rollout: Rollout,
     /// Summed cost of the unfinished training episode, and the costs of the episodes finished
     /// in this epoch (J_c is their mean).
@@ -272,7 +147,7 @@ impl PpoLagAgent {
             state: PpoState {
                 act_rng: seeds.rng("explore"),
                 shuffle_rng: seeds.rng("ppo-minibatch"),
-                normalizer: ObsNormalizer::new(obs_dim),
+                normalizer: RunningNormaliser::new(obs_dim),
                 rollout: Rollout::default(),
                 episode_cost: 0.0,
                 epoch_episode_costs: Vec::new(),
@@ -780,44 +655,6 @@ mod tests {
     }
 
     #[test]
-    fn gae_reduces_to_td_error_and_discounted_return() {
-        let rewards = [1.0, 0.5, -1.0, 2.0, 0.0];
-        let values = [0.3f32, -0.2, 0.7, 0.1, 0.4];
-        // Segment 0..=2 terminated (bootstrap 0), segment 3..=4 cut with bootstrap 1.5.
-        let ends = [
-            SegmentEnd {
-                step: 2,
-                value: 0.0,
-                cost_value: 0.0,
-            },
-            SegmentEnd {
-                step: 4,
-                value: 1.5,
-                cost_value: 0.0,
-            },
-        ];
-        let g = 0.9;
-        let next = [
-            values[1] as f64,
-            values[2] as f64,
-            0.0,
-            values[4] as f64,
-            1.5,
-        ];
-        let (td, _) = gae(&rewards, &values, &ends, g, 0.0);
-        for t in 0..5 {
-            let delta = rewards[t] + g * next[t] - values[t] as f64;
-            assert!((td[t] - delta).abs() < 1e-12, "λ = 0 at {t}");
-        }
-        // λ = 1: the target is the discounted return to the segment's end plus its bootstrap.
-        let (_, mc) = gae(&rewards, &values, &ends, g, 1.0);
-        let ret0 = 1.0 + g * 0.5 - g * g;
-        let ret3 = 2.0 + g * 0.0 + g * g * 1.5;
-        assert!((mc[0] - ret0).abs() < 1e-6 && (mc[3] - ret3).abs() < 1e-6);
-        assert!((mc[4] - g * 1.5).abs() < 1e-6);
-    }
-
-    #[test]
     fn log_density_stored_at_act_matches_the_actor_head() {
         // `act` computes log π(a|s) by hand per step; the update's ratio divides by it, so it
         // must equal DiagGaussian::log_prob of the same (normalised) observation and raw action.
@@ -861,23 +698,5 @@ mod tests {
         for (a, b) in lp.iter().zip(&ro.log_probs) {
             assert!((a - b).abs() < 1e-4, "{a} vs {b}");
         }
-    }
-
-    #[test]
-    fn normalizer_matches_sample_statistics_with_a_floor() {
-        let mut n = ObsNormalizer::new(2);
-        let mut out = [0f32; 2];
-        n.push(&[3.0, 1.0]);
-        n.normalize(&[3.0, 1.0], &mut out);
-        assert_eq!(out, [3.0, 1.0], "one sample: passed through");
-        for x in [[1.0, 1.0], [5.0, 1.0], [7.0, 1.0]] {
-            n.push(&x);
-        }
-        n.normalize(&[4.0, 2.0], &mut out);
-        // Column 0: mean 4, sample std sqrt(20/3); column 1: constant, std floored at 0.01.
-        assert!(out[0].abs() < 1e-6);
-        assert!((out[1] - 100.0).abs() < 1e-3, "{}", out[1]);
-        n.normalize(&[4.0 + (20.0f64 / 3.0).sqrt(), 1.0], &mut out);
-        assert!((out[0] - 1.0).abs() < 1e-5 && out[1].abs() < 1e-6);
     }
 }

@@ -6,10 +6,11 @@ use std::path::Path;
 use rand::Rng;
 use rand_pcg::Pcg64;
 
-use super::{Agent, Transition};
+use super::Agent;
+use crate::buffer::Transition;
 use crate::error::Result;
+use crate::io::{read_json, write_json};
 use crate::report::Row;
-use crate::train::checkpoint::{read_json, write_json};
 use loop_envs::BoxSpace;
 
 pub struct RandomAgent {

@@ -14,13 +14,14 @@ use rand_distr::{Distribution, StandardNormal};
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 
-use super::{Agent, Transition, finite_loss, nn};
+use super::{Agent, finite_loss, nn};
+use crate::buffer::Transition;
 use crate::buffer::{Batch, ReplayBuffer};
 use crate::config::SacConfig;
 use crate::error::Result;
+use crate::io::{read_json, write_json};
 use crate::report::Row;
 use crate::seeding::Seeds;
-use crate::train::checkpoint::{read_json, write_json};
 
 /// Running means of the update statistics since the last evaluation.
 #[derive(Debug, Clone, Default, Serialize, Deserialize)]

@@ -9,7 +9,6 @@
 
 #[cfg(feature = "hdf5")]
 pub mod hdf5;
-pub mod make;
 pub mod npz;
 pub mod score;
 pub mod transitions;
@@ -20,9 +19,9 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
+use crate::buffer::TransitionData;
 use crate::error::{Error, Result};
 pub use score::{ReferenceScores, normalised_score};
-pub use transitions::TransitionData;
 
 /// Where a dataset came from and how to score it: written into the files we make, read back from
 /// them (other files leave most of it empty).

@@ -6,23 +6,9 @@ use std::path::Path;
 
 use ndarray::{Array1, Array2};
 
+use crate::buffer::TransitionData;
 use crate::error::{Error, Result};
 use crate::io::{Npz, NpzFile, read_npz};
-use crate::model::Transitions;
-
-/// Transitions read from (or written to) an `.npz` file with arrays `obs` `[N, obs_dim]`,
-/// `actions` `[N, act_dim]`, `rewards` `[N]`, `next_obs` `[N, obs_dim]` and `terminated` `[N]`
-/// (float32 or float64; `terminated` also bool).
-#[derive(Debug, Clone, PartialEq)]
-pub struct TransitionData {
-    pub obs_dim: usize,
-    pub act_dim: usize,
-    pub obs: Vec<f32>,
-    pub actions: Vec<f32>,
-    pub rewards: Vec<f32>,
-    pub next_obs: Vec<f32>,
-    pub terminated: Vec<bool>,
-}
 
 fn get2(file: &mut NpzFile, name: &str) -> Result<Array2<f32>> {
     get(file, name, "[N, dim] float32")
@@ -150,64 +136,5 @@ impl TransitionData {
             npz.add("terminated", &Array1::from(self.terminated.clone()))?;
             npz.finish()
         })
-    }
-
-    pub fn len(&self) -> usize {
-        self.rewards.len()
-    }
-
-    /// Fills `batch` with a uniform minibatch (with replacement): the offline learners' sampler.
-    pub fn sample_into(&self, batch: &mut crate::buffer::Batch, rng: &mut impl rand::Rng) {
-        let (o, a, n) = (self.obs_dim, self.act_dim, self.len());
-        for i in 0..batch.size {
-            let k = rng.random_range(0..n);
-            batch.obs[i * o..(i + 1) * o].copy_from_slice(&self.obs[k * o..(k + 1) * o]);
-            batch.actions[i * a..(i + 1) * a].copy_from_slice(&self.actions[k * a..(k + 1) * a]);
-            batch.rewards[i] = self.rewards[k];
-            batch.next_obs[i * o..(i + 1) * o].copy_from_slice(&self.next_obs[k * o..(k + 1) * o]);
-            batch.terminated[i] = if self.terminated[k] { 1.0 } else { 0.0 };
-        }
-    }
-
-    pub fn is_empty(&self) -> bool {
-        self.rewards.is_empty()
-    }
-
-    pub fn transitions(&self) -> Transitions<'_> {
-        Transitions {
-            obs: &self.obs,
-            actions: &self.actions,
-            rewards: &self.rewards,
-            next_obs: &self.next_obs,
-        }
-    }
-
-    /// Starts `i` of `k` consecutive transitions `i..i+k` of one episode (each `next_obs` equal
-    /// to the following `obs`, no termination before the last), at most `cap`, evenly spaced.
-    pub fn chain_starts(&self, k: usize, cap: usize) -> Vec<usize> {
-        let n = self.len();
-        let od = self.obs_dim;
-        // link[j]: transition j continues into j + 1.
-        let link: Vec<bool> = (0..n.saturating_sub(1))
-            .map(|j| {
-                !self.terminated[j]
-                    && self.next_obs[j * od..(j + 1) * od] == self.obs[(j + 1) * od..(j + 2) * od]
-            })
-            .collect();
-        let mut starts = Vec::new();
-        let mut run = 0usize; // transitions in the current chain ending at i
-        for i in 0..n {
-            run = if i > 0 && link[i - 1] { run + 1 } else { 1 };
-            if run >= k {
-                starts.push(i + 1 - k);
-            }
-        }
-        if starts.len() > cap {
-            let step = starts.len() as f64 / cap as f64;
-            starts = (0..cap)
-                .map(|j| starts[(j as f64 * step) as usize])
-                .collect();
-        }
-        starts
     }
 }

@@ -4,8 +4,8 @@ use std::path::Path;
 
 use super::ensemble::{DynamicsModel, Members};
 use super::trainer::FitReport;
+use crate::buffer::TransitionData;
 use crate::config::Config;
-pub use crate::data::TransitionData;
 use crate::error::{Error, Result};
 use crate::seeding::Seeds;
 

@@ -15,59 +15,7 @@ use serde::{Deserialize, Serialize};
 use super::nn;
 use crate::config::ModelConfig;
 use crate::error::{Error, IoContext, Result};
-
-/// Input standardisation `(x - mean) / std`, fitted on the training split of each training call.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Normaliser {
-    pub mean: Vec<f32>,
-    pub std: Vec<f32>,
-}
-
-impl Normaliser {
-    /// The identity (mean 0, std 1).
-    pub fn identity(dim: usize) -> Self {
-        Self {
-            mean: vec![0.0; dim],
-            std: vec![1.0; dim],
-        }
-    }
-
-    /// Per-column mean and standard deviation (population) of `rows` rows of `x` `[rows, dim]`
-    /// chosen by `index`, accumulated in f64. A standard deviation below 1e-12 becomes 1 (a
-    /// constant input is passed through centred).
-    pub fn fit(x: &[f32], dim: usize, index: &[usize]) -> Self {
-        let n = index.len().max(1) as f64;
-        let mut mean = vec![0f64; dim];
-        for &i in index {
-            for (m, v) in mean.iter_mut().zip(&x[i * dim..(i + 1) * dim]) {
-                *m += *v as f64;
-            }
-        }
-        mean.iter_mut().for_each(|m| *m /= n);
-        let mut var = vec![0f64; dim];
-        for &i in index {
-            for ((s, v), m) in var.iter_mut().zip(&x[i * dim..(i + 1) * dim]).zip(&mean) {
-                let d = *v as f64 - m;
-                *s += d * d;
-            }
-        }
-        let std = var
-            .iter()
-            .map(|s| {
-                let sd = (s / n).sqrt();
-                if sd < 1e-12 { 1.0 } else { sd as f32 }
-            })
-            .collect();
-        Self {
-            mean: mean.into_iter().map(|m| m as f32).collect(),
-            std,
-        }
-    }
-
-    pub fn dim(&self) -> usize {
-        self.mean.len()
-    }
-}
+use crate::normalise::Normaliser;
 
 /// Which members a mean prediction computes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

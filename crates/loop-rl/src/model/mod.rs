@@ -14,9 +14,9 @@ pub mod ensemble;
 pub mod planning;
 pub mod trainer;
 
-pub use ensemble::{DynamicsModel, Members, Normaliser, PredictWorkspace};
+pub use ensemble::{DynamicsModel, Members, PredictWorkspace};
 pub use planning::ModelDynamics;
-pub use trainer::{FitReport, FitStop, Transitions};
+pub use trainer::{FitReport, FitStop};
 
 use crate::error::Error;
 

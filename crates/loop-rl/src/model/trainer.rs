@@ -7,91 +7,12 @@ use loop_nn::{Adam, AdamConfig, Device, InferenceWorkspace, ParamGroup, Tensor, 
 use rand::Rng;
 use rand::seq::SliceRandom;
 
-use super::ensemble::{DynamicsModel, Normaliser, validate};
+use super::ensemble::{DynamicsModel, validate};
 use super::nn;
-use crate::buffer::ReplayBuffer;
+use crate::buffer::Transitions;
 use crate::error::{Error, Result};
+use crate::normalise::Normaliser;
 use crate::report::metrics::Row;
-
-/// Transitions as row-major slices (`obs`, `next_obs` `[n, obs_dim]`, `actions` `[n, act_dim]`,
-/// `rewards` `[n]`).
-#[derive(Debug, Clone, Copy)]
-pub struct Transitions<'a> {
-    pub obs: &'a [f32],
-    pub actions: &'a [f32],
-    pub rewards: &'a [f32],
-    pub next_obs: &'a [f32],
-}
-
-impl<'a> Transitions<'a> {
-    /// Every transition the buffer holds.
-    pub fn from_buffer(buffer: &'a ReplayBuffer) -> Self {
-        Self {
-            obs: buffer.obs(),
-            actions: buffer.actions(),
-            rewards: buffer.rewards(),
-            next_obs: buffer.next_obs(),
-        }
-    }
-
-    pub fn len(&self) -> usize {
-        self.rewards.len()
-    }
-
-    pub fn is_empty(&self) -> bool {
-        self.rewards.is_empty()
-    }
-
-    /// Checks the slice lengths against the dimensions; the error names the array.
-    pub fn check(&self, obs_dim: usize, act_dim: usize) -> Result<usize> {
-        let n = self.rewards.len();
-        for (name, len, dim) in [
-            ("obs", self.obs.len(), obs_dim),
-            ("actions", self.actions.len(), act_dim),
-            ("next_obs", self.next_obs.len(), obs_dim),
-        ] {
-            if len != n * dim {
-                return Err(Error::Input(format!(
-                    "transitions: `{name}` has {len} values, expected [{n}, {dim}] = {} ({n} rewards)",
-                    n * dim
-                )));
-            }
-        }
-        Ok(n)
-    }
-
-    /// The training targets `[Δs, r]` (`[Δs]` without the reward), `[n, D]`.
-    pub(crate) fn targets(&self, obs_dim: usize, with_reward: bool) -> Vec<f32> {
-        let d = obs_dim + usize::from(with_reward);
-        let mut y = Vec::with_capacity(self.len() * d);
-        for ((s, s2), r) in self
-            .obs
-            .chunks_exact(obs_dim)
-            .zip(self.next_obs.chunks_exact(obs_dim))
-            .zip(self.rewards)
-        {
-            y.extend(s2.iter().zip(s).map(|(b, a)| b - a));
-            if with_reward {
-                y.push(*r);
-            }
-        }
-        y
-    }
-
-    /// The raw inputs `[s, a]`, `[n, obs_dim + act_dim]`.
-    pub(crate) fn inputs(&self, obs_dim: usize, act_dim: usize) -> Vec<f32> {
-        let mut x = Vec::with_capacity(self.len() * (obs_dim + act_dim));
-        for (s, a) in self
-            .obs
-            .chunks_exact(obs_dim)
-            .zip(self.actions.chunks_exact(act_dim))
-        {
-            x.extend_from_slice(s);
-            x.extend_from_slice(a);
-        }
-        x
-    }
-}
 
 /// What one training call did (logged per call).
 #[derive(Debug, Clone, PartialEq)]

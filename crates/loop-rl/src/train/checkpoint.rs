@@ -149,16 +149,3 @@ pub fn latest(run: &Path) -> Result<(PathBuf, LoopState)> {
         .map_err(|e| Error::Input(format!("{}: corrupt checkpoint ({e})", file.display())))?;
     Ok((dir, state))
 }
-
-/// Reads a JSON file written by an agent's `save`.
-pub fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T> {
-    let text = std::fs::read_to_string(path).at(path)?;
-    serde_json::from_str(&text)
-        .map_err(|e| Error::Input(format!("{}: corrupt checkpoint file ({e})", path.display())))
-}
-
-/// Writes a JSON file for an agent's `save`.
-pub fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<()> {
-    let text = serde_json::to_string(value).expect("checkpoint state serialises");
-    std::fs::write(path, text).at(path)
-}

@@ -2,6 +2,7 @@
 
 pub mod checkpoint;
 pub mod eval;
+pub mod make_dataset;
 pub mod offline;
 pub mod online;
 pub mod progress;

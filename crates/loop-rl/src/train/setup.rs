@@ -13,8 +13,9 @@ use std::path::{Path, PathBuf};
 use super::online::{Resume, build_env};
 use super::run_dir::RunDir;
 use crate::agents;
+use crate::buffer::TransitionData;
 use crate::config::{Config, ConfigBuilder, OFFLINE_ALGOS, OFFLINE_LOOP_ALGOS, table4_preset};
-use crate::data::{DatasetMeta, ReferenceScores, TransitionData};
+use crate::data::{DatasetMeta, ReferenceScores};
 use crate::error::{Error, Result};
 
 /// The layers of a config, in the order they apply: defaults ← `preset` ← `file` ← `flags` ←

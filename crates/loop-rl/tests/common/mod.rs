@@ -6,7 +6,8 @@ use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use loop_rl::Config;
-use loop_rl::agents::{self, Agent, Transition};
+use loop_rl::agents::{self, Agent};
+use loop_rl::buffer::Transition;
 use loop_rl::report::Row;
 use loop_rl::train::{Resume, RunDir, build_env, checkpoint, train_online};
 

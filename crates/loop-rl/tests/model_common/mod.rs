@@ -3,8 +3,8 @@
 
 #![allow(dead_code)]
 
+use loop_rl::buffer::TransitionData;
 use loop_rl::config::ModelConfig;
-use loop_rl::model::cli::TransitionData;
 use rand::Rng;
 use rand::SeedableRng;
 use rand_pcg::Pcg64;

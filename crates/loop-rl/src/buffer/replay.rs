@@ -8,7 +8,7 @@ use ndarray::{Array1, Array2};
 use rand::Rng;
 use rand_pcg::Pcg64;
 
-use crate::agents::Transition;
+use super::Transition;
 use crate::error::{Error, Result};
 use crate::io::{Npz, read_npz};
 

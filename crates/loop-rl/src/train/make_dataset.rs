@@ -16,10 +16,10 @@ use std::path::{Path, PathBuf};
 use loop_envs::Env;
 use rand::Rng;
 
-use super::{Dataset, DatasetMeta};
 use crate::agents::{Agent, SacAgent};
 use crate::buffer::ReplayBuffer;
 use crate::config::Config;
+use crate::data::{Dataset, DatasetMeta};
 use crate::error::{Error, Result};
 use crate::report::metrics::read_columns;
 use crate::seeding::Seeds;
