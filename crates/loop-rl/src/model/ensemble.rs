@@ -5,8 +5,8 @@ use std::path::Path;
 
 use loop_nn::kernels::{fast_exp, fast_softplus};
 use loop_nn::{
-    Activation, Adam, Device, EnsembleMlp, InferenceWorkspace, LogVarBounds, Params, Tensor,
-    init_rng,
+    Activation, Adam, AdamConfig, Device, EnsembleMlp, InferenceWorkspace, LogVarBounds,
+    ParamGroup, Params, Tensor, init_rng,
 };
 use rand::Rng;
 use rand_distr::StandardNormal;
@@ -155,6 +155,23 @@ pub(crate) fn validate(cfg: &ModelConfig, obs_dim: usize, act_dim: usize) -> Res
 }
 
 impl DynamicsModel {
+    /// Adam over the model's parameters: one group per layer's weights with that layer's L2 decay
+    /// (coupled, i.e. the gradient of `decay/2 · ‖W‖²`), the biases and the learnable bounds without.
+    pub(crate) fn new_optimizer(&self) -> Result<Adam> {
+        let cfg = &self.cfg;
+        let mut groups: Vec<ParamGroup> = self
+            .net
+            .weights()
+            .iter()
+            .zip(&cfg.weight_decay)
+            .map(|(w, wd)| ParamGroup::new(vec![w.clone()], *wd))
+            .collect();
+        let mut free = self.net.biases().to_vec();
+        free.extend(self.bounds.trainable());
+        groups.push(ParamGroup::new(free, 0.0));
+        Adam::new(groups, AdamConfig::with_lr(cfg.lr)).map_err(nn)
+    }
+
     /// A fresh ensemble for `obs_dim` observations and `act_dim` actions; `rng` initialises the
     /// weights (e.g. `seeds.rng("model")`). Elites start as the first `cfg.elites` members and the
     /// normaliser as the identity until the first [`DynamicsModel::fit`].
@@ -632,7 +649,7 @@ impl DynamicsModel {
         model.refresh()?;
         let opath = dir.join(OPTIMIZER_FILE);
         if opath.exists() {
-            let mut opt = super::trainer::make_optimizer(&model)?;
+            let mut opt = model.new_optimizer()?;
             opt.load(&opath).map_err(|e| at_file(&opath, e))?;
             model.opt = Some(opt);
         }

@@ -3,7 +3,7 @@
 
 use std::time::Instant;
 
-use loop_nn::{Adam, AdamConfig, Device, InferenceWorkspace, ParamGroup, Tensor, gaussian_nll};
+use loop_nn::{Device, InferenceWorkspace, Tensor, gaussian_nll};
 use rand::Rng;
 use rand::seq::SliceRandom;
 
@@ -95,23 +95,6 @@ impl FitReport {
     }
 }
 
-/// Adam over the model's parameters: one group per layer's weights with that layer's L2 decay
-/// (coupled, i.e. the gradient of `decay/2 · ‖W‖²`), the biases and the learnable bounds without.
-pub(crate) fn make_optimizer(model: &DynamicsModel) -> Result<Adam> {
-    let cfg = &model.cfg;
-    let mut groups: Vec<ParamGroup> = model
-        .net
-        .weights()
-        .iter()
-        .zip(&cfg.weight_decay)
-        .map(|(w, wd)| ParamGroup::new(vec![w.clone()], *wd))
-        .collect();
-    let mut free = model.net.biases().to_vec();
-    free.extend(model.bounds.trainable());
-    groups.push(ParamGroup::new(free, 0.0));
-    Adam::new(groups, AdamConfig::with_lr(cfg.lr)).map_err(nn)
-}
-
 impl DynamicsModel {
     /// One training call (spec §2.3) on every transition in `data`; `rng` draws the hold-out and
     /// the shuffles (e.g. `seeds.rng("model")`, kept across calls). Continues from the current
@@ -153,7 +136,7 @@ impl DynamicsModel {
             .collect();
 
         if self.opt.is_none() {
-            self.opt = Some(make_optimizer(self)?);
+            self.opt = Some(self.new_optimizer()?);
         }
         let mut hws = InferenceWorkspace::new();
         let mut hout = vec![0f32; e * n_hold * 2 * d];
