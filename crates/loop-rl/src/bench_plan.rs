@@ -17,10 +17,6 @@ use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64;
 use std::time::Instant;
 
-fn nn(e: loop_nn::Error) -> Error {
-    Error::Input(format!("bench plan: {e}"))
-}
-
 /// Floating-point operations of one planning call (2 per multiply-add of the layers) for
 /// `(n, n_act)` = [`Planner::candidates`].
 fn flops_per_call(
@@ -77,9 +73,8 @@ pub fn bench_plan(obs_dim: usize, act_dim: usize, json: bool) -> Result<()> {
     let mut model_ws = model.workspace(0);
     let low = vec![-1.0f32; act_dim];
     let high = vec![1.0f32; act_dim];
-    let critic = TwinQ::new(obs_dim + act_dim, &[256, 256], &Device::Cpu, &mut init).map_err(nn)?;
-    let actor = TanhGaussian::new(obs_dim, &[256, 256], &low, &high, &Device::Cpu, &mut init)
-        .map_err(nn)?;
+    let critic = TwinQ::new(obs_dim + act_dim, &[256, 256], &Device::Cpu, &mut init)?;
+    let actor = TanhGaussian::new(obs_dim, &[256, 256], &low, &high, &Device::Cpu, &mut init)?;
     let mut cws = CriticWorkspace::default();
     let mut aws = ActorWorkspace::default();
     let mut planner = Planner::new(&cfg, 0.99, obs_dim, &low, &high)?;

@@ -14,7 +14,7 @@ use loop_nn::{Adam, AdamConfig, Device, InferenceWorkspace, Params, TanhGaussian
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 
-use super::{OfflineAgent, finite_loss, nn};
+use super::{OfflineAgent, finite_loss};
 use crate::buffer::Batch;
 use crate::buffer::TransitionData;
 use crate::config::{CrrConfig, TerminalQ};
@@ -121,17 +121,13 @@ impl CrrAgent {
         let (low, high) = action_space.bounds_f32();
         let act_dim = low.len();
         let mut init = seeds.rng("init");
-        let actor = TanhGaussian::new(obs_dim, &cfg.actor_hidden, &low, &high, &device, &mut init)
-            .map_err(nn)?;
-        let critics =
-            TwinQ::new(obs_dim + act_dim, &cfg.critic_hidden, &device, &mut init).map_err(nn)?;
-        let actor_opt =
-            Adam::plain(actor.params().vars(), AdamConfig::with_lr(cfg.actor_lr)).map_err(nn)?;
+        let actor = TanhGaussian::new(obs_dim, &cfg.actor_hidden, &low, &high, &device, &mut init)?;
+        let critics = TwinQ::new(obs_dim + act_dim, &cfg.critic_hidden, &device, &mut init)?;
+        let actor_opt = Adam::plain(actor.params().vars(), AdamConfig::with_lr(cfg.actor_lr))?;
         let critic_opt = Adam::plain(
             critics.trainable().vars(),
             AdamConfig::with_lr(cfg.critic_lr),
-        )
-        .map_err(nn)?;
+        )?;
         Ok(Self {
             gamma: cfg.gamma,
             cfg: cfg.clone(),
@@ -195,82 +191,56 @@ impl OfflineAgent for CrrAgent {
         data.sample_into(&mut self.batch, &mut self.state.sample_rng);
         let (b, o, a) = (self.cfg.batch_size, self.obs_dim, self.act_dim);
         let dev = &self.device;
-        let obs = Tensor::from_slice(&self.batch.obs, (b, o), dev).map_err(nn)?;
-        let act = Tensor::from_slice(&self.batch.actions, (b, a), dev).map_err(nn)?;
-        let rew = Tensor::from_slice(&self.batch.rewards, b, dev).map_err(nn)?;
-        let next = Tensor::from_slice(&self.batch.next_obs, (b, o), dev).map_err(nn)?;
+        let obs = Tensor::from_slice(&self.batch.obs, (b, o), dev)?;
+        let act = Tensor::from_slice(&self.batch.actions, (b, a), dev)?;
+        let rew = Tensor::from_slice(&self.batch.rewards, b, dev)?;
+        let next = Tensor::from_slice(&self.batch.next_obs, (b, o), dev)?;
         let not_done: Vec<f32> = self.batch.terminated.iter().map(|t| 1.0 - t).collect();
-        let not_done = Tensor::from_vec(not_done, b, dev).map_err(nn)?;
+        let not_done = Tensor::from_vec(not_done, b, dev)?;
 
         // Critics: y = r + γ (1 − terminated) min Q'(s', a'), a' ~ π(·|s').
-        let eps = self
-            .actor
-            .noise(b, dev, &mut self.state.update_rng)
-            .map_err(nn)?;
-        let next_pi = self.actor.sample_detached(&next, &eps).map_err(nn)?;
-        let next_in = Tensor::cat(&[&next, &next_pi.action.detach()], 1).map_err(nn)?;
-        let q_next = self.critics.min_target(&next_in).map_err(nn)?;
-        let y = (rew + ((q_next * not_done).map_err(nn)? * self.gamma).map_err(nn)?)
-            .map_err(nn)?
-            .detach();
-        let data_in = Tensor::cat(&[&obs, &act], 1).map_err(nn)?;
-        let q = self.critics.forward(&data_in).map_err(nn)?;
-        let err = q.broadcast_sub(&y.unsqueeze(0).map_err(nn)?).map_err(nn)?;
-        let q_loss = err
-            .sqr()
-            .map_err(nn)?
-            .mean(1)
-            .map_err(nn)?
-            .sum_all()
-            .map_err(nn)?;
+        let eps = self.actor.noise(b, dev, &mut self.state.update_rng)?;
+        let next_pi = self.actor.sample_detached(&next, &eps)?;
+        let next_in = Tensor::cat(&[&next, &next_pi.action.detach()], 1)?;
+        let q_next = self.critics.min_target(&next_in)?;
+        let y = (rew + ((q_next * not_done)? * self.gamma)?)?.detach();
+        let data_in = Tensor::cat(&[&obs, &act], 1)?;
+        let q = self.critics.forward(&data_in)?;
+        let err = q.broadcast_sub(&y.unsqueeze(0)?)?;
+        let q_loss = err.sqr()?.mean(1)?.sum_all()?;
         finite_loss(&q_loss, "CRR critic")?;
-        self.critic_opt.backward_step(&q_loss).map_err(nn)?;
+        self.critic_opt.backward_step(&q_loss)?;
 
         // Advantage of the dataset's action over m policy samples, with the updated critics.
         let m = self.cfg.action_samples;
-        let q_data = self.critics.min_detached(&data_in).map_err(nn)?;
+        let q_data = self.critics.min_detached(&data_in)?;
         let reps: Vec<&Tensor> = std::iter::repeat_n(&obs, m).collect();
-        let obs_m = Tensor::cat(&reps, 0).map_err(nn)?;
-        let eps = self
-            .actor
-            .noise(m * b, dev, &mut self.state.update_rng)
-            .map_err(nn)?;
-        let pi = self.actor.sample_detached(&obs_m, &eps).map_err(nn)?;
-        let pi_in = Tensor::cat(&[&obs_m, &pi.action.detach()], 1).map_err(nn)?;
+        let obs_m = Tensor::cat(&reps, 0)?;
+        let eps = self.actor.noise(m * b, dev, &mut self.state.update_rng)?;
+        let pi = self.actor.sample_detached(&obs_m, &eps)?;
+        let pi_in = Tensor::cat(&[&obs_m, &pi.action.detach()], 1)?;
         let baseline = self
             .critics
-            .min_detached(&pi_in)
-            .map_err(nn)?
-            .reshape((m, b))
-            .map_err(nn)?
-            .mean(0)
-            .map_err(nn)?;
-        let adv: Vec<f32> = (&q_data - &baseline).map_err(nn)?.to_vec1().map_err(nn)?;
+            .min_detached(&pi_in)?
+            .reshape((m, b))?
+            .mean(0)?;
+        let adv: Vec<f32> = (&q_data - &baseline)?.to_vec1()?;
         let w = crr_weights(&adv, &self.cfg);
         let w_mean = w.iter().map(|&x| x as f64).sum::<f64>() / b as f64;
-        let weights = Tensor::from_vec(w, b, dev).map_err(nn)?;
+        let weights = Tensor::from_vec(w, b, dev)?;
 
         // Actor: weighted regression onto the dataset's actions.
-        let log_prob = self.actor.log_prob_of(&obs, &act).map_err(nn)?;
-        let pi_loss = (log_prob * weights)
-            .map_err(nn)?
-            .mean_all()
-            .map_err(nn)?
-            .neg()
-            .map_err(nn)?;
+        let log_prob = self.actor.log_prob_of(&obs, &act)?;
+        let pi_loss = (log_prob * weights)?.mean_all()?.neg()?;
         finite_loss(&pi_loss, "CRR actor")?;
-        self.actor_opt.backward_step(&pi_loss).map_err(nn)?;
-        self.critics.update_target(self.cfg.tau).map_err(nn)?;
+        self.actor_opt.backward_step(&pi_loss)?;
+        self.critics.update_target(self.cfg.tau)?;
 
         let s = &mut self.state.stats;
         s.n += 1;
-        s.q_loss += q_loss.to_scalar::<f32>().map_err(nn)? as f64;
-        s.pi_loss += pi_loss.to_scalar::<f32>().map_err(nn)? as f64;
-        s.q_mean += q_data
-            .mean_all()
-            .map_err(nn)?
-            .to_scalar::<f32>()
-            .map_err(nn)? as f64;
+        s.q_loss += q_loss.to_scalar::<f32>()? as f64;
+        s.pi_loss += pi_loss.to_scalar::<f32>()? as f64;
+        s.q_mean += q_data.mean_all()?.to_scalar::<f32>()? as f64;
         s.advantage += adv.iter().map(|&x| x as f64).sum::<f64>() / b as f64;
         s.positive += adv.iter().filter(|&&x| x > 0.0).count() as f64 / b as f64;
         s.weight += w_mean;
@@ -309,8 +279,7 @@ impl OfflineAgent for CrrAgent {
         }
         self.actor
             .net()
-            .infer(&self.obs32, 1, &mut self.actor_out, &mut self.ws)
-            .map_err(nn)?;
+            .infer(&self.obs32, 1, &mut self.actor_out, &mut self.ws)?;
         for (j, a) in action.iter_mut().enumerate() {
             let (lo, hi) = (self.low[j], self.high[j]);
             *a = 0.5 * (hi - lo) * self.actor_out[j].tanh() + 0.5 * (hi + lo);
@@ -335,28 +304,20 @@ impl OfflineAgent for CrrAgent {
     }
 
     fn save(&self, dir: &Path) -> Result<()> {
-        self.params()
-            .save(dir.join("crr.safetensors"))
-            .map_err(nn)?;
+        self.params().save(dir.join("crr.safetensors"))?;
         self.actor_opt
-            .save(dir.join("crr_actor_adam.safetensors"))
-            .map_err(nn)?;
+            .save(dir.join("crr_actor_adam.safetensors"))?;
         self.critic_opt
-            .save(dir.join("crr_critic_adam.safetensors"))
-            .map_err(nn)?;
+            .save(dir.join("crr_critic_adam.safetensors"))?;
         write_json(&dir.join("crr_state.json"), &self.state)
     }
 
     fn load(&mut self, dir: &Path) -> Result<()> {
-        self.params()
-            .load(dir.join("crr.safetensors"))
-            .map_err(nn)?;
+        self.params().load(dir.join("crr.safetensors"))?;
         self.actor_opt
-            .load(dir.join("crr_actor_adam.safetensors"))
-            .map_err(nn)?;
+            .load(dir.join("crr_actor_adam.safetensors"))?;
         self.critic_opt
-            .load(dir.join("crr_critic_adam.safetensors"))
-            .map_err(nn)?;
+            .load(dir.join("crr_critic_adam.safetensors"))?;
         self.state = read_json(&dir.join("crr_state.json"))?;
         Ok(())
     }

@@ -232,8 +232,8 @@ impl OfflineAgent for LoopOfflineAgent {
             let dir = Path::new(&self.model_dir);
             let (o, a) = (self.model.obs_dim(), self.model.act_dim());
             self.model = DynamicsModel::load_for(dir, o, a).map_err(|e| match e {
-                Error::Input(m) if m.contains("the model is for") => Error::Input(format!(
-                    "offline.model {m}; fit one on this dataset with `loop-rl model fit --data DATASET --out DIR`"
+                e @ Error::ModelDims { .. } => Error::Input(format!(
+                    "offline.model {e}; fit one on this dataset with `loop-rl model fit --data DATASET --out DIR`"
                 )),
                 other => other,
             })?;

@@ -26,19 +26,13 @@ use crate::report::Row;
 use crate::seeding::Seeds;
 use loop_envs::Env;
 
-/// A network error as this crate's error (the agents' candle and loop-nn calls).
-pub(crate) fn nn(e: impl std::fmt::Display) -> Error {
-    Error::Input(format!("network: {e}"))
-}
-
 /// A loss's value, or an error naming the network when it is NaN or ±∞. Checked before the
 /// gradient step, so that the weights stay those of the last good step.
 pub(crate) fn finite_loss(loss: &loop_nn::Tensor, network: &str) -> Result<f64> {
     let values = loss
         .to_dtype(candle_core::DType::F64)
         .and_then(|t| t.flatten_all())
-        .and_then(|t| t.to_vec1::<f64>())
-        .map_err(nn)?;
+        .and_then(|t| t.to_vec1::<f64>())?;
     let sum: f64 = values.iter().sum();
     if !sum.is_finite() {
         return Err(Error::Input(format!(

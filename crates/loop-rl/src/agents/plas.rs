@@ -22,7 +22,7 @@ use rand_distr::{Distribution, StandardNormal};
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 
-use super::{OfflineAgent, finite_loss, nn};
+use super::{OfflineAgent, finite_loss};
 use crate::buffer::Batch;
 use crate::buffer::TransitionData;
 use crate::config::{PlasConfig, TerminalQ};
@@ -123,25 +123,22 @@ impl PlasAgent {
             id,
             &device,
             &mut init,
-        )
-        .map_err(nn)?;
+        )?;
         let decoder = Mlp::new(
             &widths(obs_dim + latent, &cfg.vae_hidden, a),
             relu,
             tanh,
             &device,
             &mut init,
-        )
-        .map_err(nn)?;
+        )?;
         let actor = Mlp::new(
             &widths(obs_dim, &cfg.actor_hidden, latent),
             relu,
             tanh,
             &device,
             &mut init,
-        )
-        .map_err(nn)?;
-        let actor_target = actor.deep_clone().map_err(nn)?;
+        )?;
+        let actor_target = actor.deep_clone()?;
         let perturb = if cfg.perturbation > 0.0 {
             let net = Mlp::new(
                 &widths(obs_dim + a, &cfg.perturbation_hidden, a),
@@ -149,29 +146,26 @@ impl PlasAgent {
                 tanh,
                 &device,
                 &mut init,
-            )
-            .map_err(nn)?;
-            let target = net.deep_clone().map_err(nn)?;
+            )?;
+            let target = net.deep_clone()?;
             Some((net, target))
         } else {
             None
         };
-        let critics =
-            TwinQ::new(obs_dim + a, &cfg.critic_hidden, &device, &mut init).map_err(nn)?;
+        let critics = TwinQ::new(obs_dim + a, &cfg.critic_hidden, &device, &mut init)?;
         let mut vae_vars = encoder.params().vars();
         vae_vars.extend(decoder.params().vars());
-        let vae_opt = Adam::plain(vae_vars, AdamConfig::with_lr(cfg.vae_lr)).map_err(nn)?;
+        let vae_opt = Adam::plain(vae_vars, AdamConfig::with_lr(cfg.vae_lr))?;
         let mut actor_vars = actor.params().vars();
         if let Some((p, _)) = &perturb {
             actor_vars.extend(p.params().vars());
         }
-        let actor_opt = Adam::plain(actor_vars, AdamConfig::with_lr(cfg.actor_lr)).map_err(nn)?;
+        let actor_opt = Adam::plain(actor_vars, AdamConfig::with_lr(cfg.actor_lr))?;
         let critic_opt = Adam::plain(
             critics.trainable().vars(),
             AdamConfig::with_lr(cfg.critic_lr),
-        )
-        .map_err(nn)?;
-        let row = |v: Vec<f32>| Tensor::from_vec(v, (1, a), &device).map_err(nn);
+        )?;
+        let row = |v: Vec<f32>| Tensor::from_vec(v, (1, a), &device).map_err(Error::from);
         let half = row(low.iter().zip(&high).map(|(l, h)| 0.5 * (h - l)).collect())?;
         let mid = row(low.iter().zip(&high).map(|(l, h)| 0.5 * (h + l)).collect())?;
         Ok(Self {
@@ -226,7 +220,7 @@ impl PlasAgent {
     fn to_bounds(&self, t: &Tensor) -> Result<Tensor> {
         t.broadcast_mul(&self.half)
             .and_then(|x| x.broadcast_add(&self.mid))
-            .map_err(nn)
+            .map_err(Error::from)
     }
 
     /// The policy's action for `obs` `[n, O]` through `actor` (and `perturb`): the decoder and
@@ -242,66 +236,58 @@ impl PlasAgent {
             actor.forward_detached(obs)
         } else {
             actor.forward(obs)
-        }
-        .map_err(nn)?;
-        let z = (z * self.cfg.max_latent_action).map_err(nn)?;
-        let sz = Tensor::cat(&[obs, &z], 1).map_err(nn)?;
-        let decoded = self.to_bounds(&self.decoder.forward_detached(&sz).map_err(nn)?)?;
+        }?;
+        let z = (z * self.cfg.max_latent_action)?;
+        let sz = Tensor::cat(&[obs, &z], 1)?;
+        let decoded = self.to_bounds(&self.decoder.forward_detached(&sz)?)?;
         let Some(p) = perturb else {
             return Ok(decoded);
         };
-        let sa = Tensor::cat(&[obs, &decoded], 1).map_err(nn)?;
+        let sa = Tensor::cat(&[obs, &decoded], 1)?;
         let g = if detached {
             p.forward_detached(&sa)
         } else {
             p.forward(&sa)
-        }
-        .map_err(nn)?;
-        let delta =
-            (g.broadcast_mul(&self.half).map_err(nn)? * self.cfg.perturbation).map_err(nn)?;
+        }?;
+        let delta = (g.broadcast_mul(&self.half)? * self.cfg.perturbation)?;
         (decoded + delta)
             .and_then(|x| x.broadcast_maximum(&self.low_t))
             .and_then(|x| x.broadcast_minimum(&self.high_t))
-            .map_err(nn)
+            .map_err(Error::from)
     }
 
     fn vae_update(&mut self, obs: &Tensor, act: &Tensor) -> Result<()> {
         let (b, l) = (self.cfg.batch_size, self.latent);
-        let sa = Tensor::cat(&[obs, act], 1).map_err(nn)?;
-        let h = self.encoder.forward(&sa).map_err(nn)?;
-        let mean = h.narrow(1, 0, l).map_err(nn)?;
+        let sa = Tensor::cat(&[obs, act], 1)?;
+        let h = self.encoder.forward(&sa)?;
+        let mean = h.narrow(1, 0, l)?;
         // Clamped as in PLAS for numerical stability.
-        let log_std = h
-            .narrow(1, l, l)
-            .and_then(|x| x.clamp(-4f32, 15f32))
-            .map_err(nn)?;
-        let std = log_std.exp().map_err(nn)?;
+        let log_std = h.narrow(1, l, l).and_then(|x| x.clamp(-4f32, 15f32))?;
+        let std = log_std.exp()?;
         let eps: Vec<f32> = (0..b * l)
             .map(|_| StandardNormal.sample(&mut self.state.update_rng))
             .collect();
-        let eps = Tensor::from_vec(eps, (b, l), &self.device).map_err(nn)?;
-        let z = (&mean + (&std * eps).map_err(nn)?).map_err(nn)?;
-        let sz = Tensor::cat(&[obs, &z], 1).map_err(nn)?;
-        let recon = self.to_bounds(&self.decoder.forward(&sz).map_err(nn)?)?;
+        let eps = Tensor::from_vec(eps, (b, l), &self.device)?;
+        let z = (&mean + (&std * eps)?)?;
+        let sz = Tensor::cat(&[obs, &z], 1)?;
+        let recon = self.to_bounds(&self.decoder.forward(&sz)?)?;
         let recon_loss = (recon - act)
             .and_then(|d| d.sqr())
-            .and_then(|d| d.mean_all())
-            .map_err(nn)?;
+            .and_then(|d| d.mean_all())?;
         // KL(N(μ, σ²) ‖ N(0, 1)) = −½ (1 + log σ² − μ² − σ²), averaged over rows and latents.
-        let kl = ((log_std * 2.0).map_err(nn)? + 1.0)
+        let kl = ((log_std * 2.0)? + 1.0)
             .and_then(|x| x - mean.sqr()?)
             .and_then(|x| x - std.sqr()?)
             .and_then(|x| x.mean_all())
-            .and_then(|x| x * -0.5)
-            .map_err(nn)?;
-        let loss = (&recon_loss + (&kl * self.cfg.kl_weight).map_err(nn)?).map_err(nn)?;
+            .and_then(|x| x * -0.5)?;
+        let loss = (&recon_loss + (&kl * self.cfg.kl_weight)?)?;
         finite_loss(&loss, "PLAS VAE")?;
-        self.vae_opt.backward_step(&loss).map_err(nn)?;
+        self.vae_opt.backward_step(&loss)?;
         let s = &mut self.state.stats;
         s.vae_n += 1;
-        s.vae_loss += loss.to_scalar::<f32>().map_err(nn)? as f64;
-        s.recon_loss += recon_loss.to_scalar::<f32>().map_err(nn)? as f64;
-        s.kl_loss += kl.to_scalar::<f32>().map_err(nn)? as f64;
+        s.vae_loss += loss.to_scalar::<f32>()? as f64;
+        s.recon_loss += recon_loss.to_scalar::<f32>()? as f64;
+        s.kl_loss += kl.to_scalar::<f32>()? as f64;
         self.state.vae_updates += 1;
         Ok(())
     }
@@ -309,71 +295,64 @@ impl PlasAgent {
     fn policy_update(&mut self) -> Result<()> {
         let (b, o, a) = (self.cfg.batch_size, self.obs_dim, self.act_dim);
         let dev = &self.device;
-        let obs = Tensor::from_slice(&self.batch.obs, (b, o), dev).map_err(nn)?;
-        let act = Tensor::from_slice(&self.batch.actions, (b, a), dev).map_err(nn)?;
-        let rew = Tensor::from_slice(&self.batch.rewards, b, dev).map_err(nn)?;
-        let next = Tensor::from_slice(&self.batch.next_obs, (b, o), dev).map_err(nn)?;
+        let obs = Tensor::from_slice(&self.batch.obs, (b, o), dev)?;
+        let act = Tensor::from_slice(&self.batch.actions, (b, a), dev)?;
+        let rew = Tensor::from_slice(&self.batch.rewards, b, dev)?;
+        let next = Tensor::from_slice(&self.batch.next_obs, (b, o), dev)?;
         let not_done: Vec<f32> = self.batch.terminated.iter().map(|t| 1.0 - t).collect();
-        let not_done = Tensor::from_vec(not_done, b, dev).map_err(nn)?;
+        let not_done = Tensor::from_vec(not_done, b, dev)?;
 
         // Critics: y = r + γ (1 − terminated) (λ min + (1 − λ) max) of Q'(s', π'(s')).
         let perturb_target = self.perturb.as_ref().map(|(_, t)| t);
         let next_a = self
             .policy_action(&next, &self.actor_target, perturb_target, true)?
             .detach();
-        let next_in = Tensor::cat(&[&next, &next_a], 1).map_err(nn)?;
-        let q_next = self.critics.target(&next_in).map_err(nn)?;
+        let next_in = Tensor::cat(&[&next, &next_a], 1)?;
+        let q_next = self.critics.target(&next_in)?;
         let lambda = self.cfg.lambda;
-        let q_soft = ((q_next.min(0).map_err(nn)? * lambda).map_err(nn)?
-            + (q_next.max(0).map_err(nn)? * (1.0 - lambda)).map_err(nn)?)
-        .map_err(nn)?;
-        let y = (rew + ((q_soft * not_done).map_err(nn)? * self.cfg.gamma).map_err(nn)?)
-            .map_err(nn)?
-            .detach();
-        let data_in = Tensor::cat(&[&obs, &act], 1).map_err(nn)?;
-        let q = self.critics.forward(&data_in).map_err(nn)?;
-        let err = q.broadcast_sub(&y.unsqueeze(0).map_err(nn)?).map_err(nn)?;
+        let q_soft = ((q_next.min(0)? * lambda)? + (q_next.max(0)? * (1.0 - lambda))?)?;
+        let y = (rew + ((q_soft * not_done)? * self.cfg.gamma)?)?.detach();
+        let data_in = Tensor::cat(&[&obs, &act], 1)?;
+        let q = self.critics.forward(&data_in)?;
+        let err = q.broadcast_sub(&y.unsqueeze(0)?)?;
         let q_loss = err
             .sqr()
             .and_then(|x| x.mean(1))
-            .and_then(|x| x.sum_all())
-            .map_err(nn)?;
+            .and_then(|x| x.sum_all())?;
         finite_loss(&q_loss, "PLAS critic")?;
-        self.critic_opt.backward_step(&q_loss).map_err(nn)?;
+        self.critic_opt.backward_step(&q_loss)?;
 
         // Policy: maximise Q1(s, D(s, π(s))) through the frozen decoder and critics.
         let perturb = self.perturb.as_ref().map(|(p, _)| p);
         let pi_a = self.policy_action(&obs, &self.actor, perturb, false)?;
-        let pi_in = Tensor::cat(&[&obs, &pi_a], 1).map_err(nn)?;
+        let pi_in = Tensor::cat(&[&obs, &pi_a], 1)?;
         let q1 = self
             .critics
             .forward_detached(&pi_in)
-            .and_then(|q| Ok(q.get(0)?))
-            .map_err(nn)?;
-        let pi_loss = q1.mean_all().and_then(|x| x.neg()).map_err(nn)?;
+            .and_then(|q| Ok(q.get(0)?))?;
+        let pi_loss = q1.mean_all().and_then(|x| x.neg())?;
         finite_loss(&pi_loss, "PLAS actor")?;
-        self.actor_opt.backward_step(&pi_loss).map_err(nn)?;
+        self.actor_opt.backward_step(&pi_loss)?;
 
-        self.critics.update_target(self.cfg.tau).map_err(nn)?;
+        self.critics.update_target(self.cfg.tau)?;
         let mut pairs = vec![(&self.actor_target, &self.actor)];
         if let Some((p, t)) = &self.perturb {
             pairs.push((t, p));
         }
         for (target, source) in pairs {
             for (t, s) in target.params().vars().iter().zip(source.params().vars()) {
-                polyak_update(t, &s, self.cfg.tau).map_err(nn)?;
+                polyak_update(t, &s, self.cfg.tau)?;
             }
         }
 
         let s = &mut self.state.stats;
         s.n += 1;
-        s.q_loss += q_loss.to_scalar::<f32>().map_err(nn)? as f64;
-        s.pi_loss += pi_loss.to_scalar::<f32>().map_err(nn)? as f64;
+        s.q_loss += q_loss.to_scalar::<f32>()? as f64;
+        s.pi_loss += pi_loss.to_scalar::<f32>()? as f64;
         s.q_mean += q
             .get(0)
             .and_then(|x| x.mean_all())
-            .and_then(|x| x.to_scalar::<f32>())
-            .map_err(nn)? as f64;
+            .and_then(|x| x.to_scalar::<f32>())? as f64;
         self.state.updates += 1;
         Ok(())
     }
@@ -405,8 +384,8 @@ impl OfflineAgent for PlasAgent {
         data.sample_into(&mut self.batch, &mut self.state.sample_rng);
         if (self.state.vae_updates as usize) < self.cfg.vae_steps {
             let (b, o, a) = (self.cfg.batch_size, self.obs_dim, self.act_dim);
-            let obs = Tensor::from_slice(&self.batch.obs, (b, o), &self.device).map_err(nn)?;
-            let act = Tensor::from_slice(&self.batch.actions, (b, a), &self.device).map_err(nn)?;
+            let obs = Tensor::from_slice(&self.batch.obs, (b, o), &self.device)?;
+            let act = Tensor::from_slice(&self.batch.actions, (b, a), &self.device)?;
             return self.vae_update(&obs, &act);
         }
         self.policy_update()
@@ -425,8 +404,7 @@ impl OfflineAgent for PlasAgent {
         grow(&mut ws.z, rows * l);
         grow(&mut ws.sz, rows * (o + l));
         self.actor
-            .infer(obs, rows, &mut ws.z[..rows * l], &mut ws.ws)
-            .map_err(nn)?;
+            .infer(obs, rows, &mut ws.z[..rows * l], &mut ws.ws)?;
         let zmax = self.cfg.max_latent_action as f32;
         for r in 0..rows {
             let row = &mut ws.sz[r * (o + l)..(r + 1) * (o + l)];
@@ -436,8 +414,7 @@ impl OfflineAgent for PlasAgent {
             }
         }
         self.decoder
-            .infer(&ws.sz[..rows * (o + l)], rows, out, &mut ws.ws)
-            .map_err(nn)?;
+            .infer(&ws.sz[..rows * (o + l)], rows, out, &mut ws.ws)?;
         for (i, x) in out.iter_mut().enumerate() {
             let j = i % a;
             *x = 0.5 * (self.high[j] - self.low[j]) * *x + 0.5 * (self.high[j] + self.low[j]);
@@ -457,8 +434,7 @@ impl OfflineAgent for PlasAgent {
             rows,
             &mut ws.delta[..rows * a],
             &mut ws.ws,
-        )
-        .map_err(nn)?;
+        )?;
         let phi = self.cfg.perturbation as f32;
         for (i, (x, g)) in out.iter_mut().zip(&ws.delta).enumerate() {
             let j = i % a;
@@ -514,31 +490,25 @@ impl OfflineAgent for PlasAgent {
     }
 
     fn save(&self, dir: &Path) -> Result<()> {
-        self.params()
-            .save(dir.join("plas.safetensors"))
-            .map_err(nn)?;
+        self.params().save(dir.join("plas.safetensors"))?;
         for (opt, name) in [
             (&self.vae_opt, "plas_vae_adam"),
             (&self.actor_opt, "plas_actor_adam"),
             (&self.critic_opt, "plas_critic_adam"),
         ] {
-            opt.save(dir.join(format!("{name}.safetensors")))
-                .map_err(nn)?;
+            opt.save(dir.join(format!("{name}.safetensors")))?;
         }
         write_json(&dir.join("plas_state.json"), &self.state)
     }
 
     fn load(&mut self, dir: &Path) -> Result<()> {
-        self.params()
-            .load(dir.join("plas.safetensors"))
-            .map_err(nn)?;
+        self.params().load(dir.join("plas.safetensors"))?;
         for (opt, name) in [
             (&mut self.vae_opt, "plas_vae_adam"),
             (&mut self.actor_opt, "plas_actor_adam"),
             (&mut self.critic_opt, "plas_critic_adam"),
         ] {
-            opt.load(dir.join(format!("{name}.safetensors")))
-                .map_err(nn)?;
+            opt.load(dir.join(format!("{name}.safetensors")))?;
         }
         self.state = read_json(&dir.join("plas_state.json"))?;
         Ok(())

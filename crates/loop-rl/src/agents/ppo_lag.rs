@@ -21,7 +21,7 @@ use rand_distr::{Distribution, StandardNormal};
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 
-use super::{Agent, finite_loss, nn};
+use super::{Agent, finite_loss};
 use crate::buffer::{Rollout, SegmentEnd, Transition, gae};
 use crate::config::PpoLagConfig;
 use crate::error::{Error, Result};
@@ -118,8 +118,7 @@ impl PpoLagAgent {
             cfg.init_log_std as f32,
             &device,
             &mut init,
-        )
-        .map_err(nn)?;
+        )?;
         let critic = |rng: &mut Pcg64| {
             let mut widths = vec![obs_dim];
             widths.extend_from_slice(&cfg.hidden);
@@ -131,12 +130,12 @@ impl PpoLagAgent {
                 &device,
                 rng,
             )
-            .map_err(nn)
+            .map_err(Error::from)
         };
         let value = critic(&mut init)?;
         let cost_value = critic(&mut init)?;
-        let lagrange = Var::new(cfg.lambda_init.max(0.0) as f32, &device).map_err(nn)?;
-        let plain = |vars, lr| Adam::plain(vars, AdamConfig::with_lr(lr)).map_err(nn);
+        let lagrange = Var::new(cfg.lambda_init.max(0.0) as f32, &device)?;
+        let plain = |vars, lr| Adam::plain(vars, AdamConfig::with_lr(lr)).map_err(Error::from);
         Ok(Self {
             total_epochs: (run_steps / cfg.steps_per_epoch).max(1),
             actor_opt: plain(actor.params().vars(), cfg.actor_lr)?,
@@ -195,19 +194,16 @@ impl PpoLagAgent {
         self.actor
             .net()
             .infer(&self.obs32, 1, &mut self.out, &mut self.ws)
-            .map_err(nn)
+            .map_err(Error::from)
     }
 
     /// (V_r, V_c) at `obs32`.
     fn values_at_scratch(&mut self) -> Result<(f32, f32)> {
         let mut v = [0f32];
-        self.value
-            .infer(&self.obs32, 1, &mut v, &mut self.ws)
-            .map_err(nn)?;
+        self.value.infer(&self.obs32, 1, &mut v, &mut self.ws)?;
         let mut c = [0f32];
         self.cost_value
-            .infer(&self.obs32, 1, &mut c, &mut self.ws)
-            .map_err(nn)?;
+            .infer(&self.obs32, 1, &mut c, &mut self.ws)?;
         Ok((v[0], c[0]))
     }
 
@@ -250,15 +246,11 @@ impl PpoLagAgent {
         let costs = std::mem::take(&mut self.state.epoch_episode_costs);
         if !costs.is_empty() {
             let jc = costs.iter().sum::<f64>() / costs.len() as f64;
-            let loss = (self.lagrange.as_tensor() * -(jc - cfg.cost_limit)).map_err(nn)?;
+            let loss = (self.lagrange.as_tensor() * -(jc - cfg.cost_limit))?;
             finite_loss(&loss, "PPO-Lagrangian multiplier")?;
-            self.lagrange_opt.backward_step(&loss).map_err(nn)?;
-            let clamped = self
-                .lagrange
-                .as_tensor()
-                .clamp(0f32, f32::MAX)
-                .map_err(nn)?;
-            self.lagrange.set(&clamped).map_err(nn)?;
+            self.lagrange_opt.backward_step(&loss)?;
+            let clamped = self.lagrange.as_tensor().clamp(0f32, f32::MAX)?;
+            self.lagrange.set(&clamped)?;
             self.state.stats.epoch_cost += jc;
             self.state.stats.epoch_cost_n += 1;
         }
@@ -282,15 +274,9 @@ impl PpoLagAgent {
         let target_c: Vec<f32> = target_c.iter().map(|v| *v as f32).collect();
 
         let dev = &self.device;
-        let all_obs = Tensor::from_slice(&ro.obs, (n, o), dev).map_err(nn)?;
-        let old_mean = self.actor.mean(&all_obs).map_err(nn)?.detach();
-        let old_log_std = self
-            .actor
-            .log_std()
-            .as_tensor()
-            .detach()
-            .copy()
-            .map_err(nn)?;
+        let all_obs = Tensor::from_slice(&ro.obs, (n, o), dev)?;
+        let old_mean = self.actor.mean(&all_obs)?.detach();
+        let old_log_std = self.actor.log_std().as_tensor().detach().copy()?;
         let mut order: Vec<usize> = (0..n).collect();
         let b = cfg.batch_size.min(n);
         let (mut pi_sum, mut v_sum, mut c_sum, mut batches) = (0.0, 0.0, 0.0, 0usize);
@@ -322,7 +308,7 @@ impl PpoLagAgent {
                     trb.push(target_r[i]);
                     tcb.push(target_c[i]);
                 }
-                let obs = Tensor::from_slice(&ob, (m, o), dev).map_err(nn)?;
+                let obs = Tensor::from_slice(&ob, (m, o), dev)?;
                 v_sum += fit_critic(
                     &self.value,
                     &mut self.value_opt,
@@ -340,42 +326,35 @@ impl PpoLagAgent {
                     "PPO-Lagrangian cost critic",
                 )?;
                 // Clipped surrogate: −E[min(ρ A, clip(ρ, 1 ± ε) A)] − c_H · entropy.
-                let act = Tensor::from_slice(&ab, (m, a), dev).map_err(nn)?;
-                let old_lp = Tensor::from_slice(&lb, m, dev).map_err(nn)?;
-                let adv = Tensor::from_slice(&advb, m, dev).map_err(nn)?;
-                let mean = self.actor.mean(&obs).map_err(nn)?;
-                let lp = self.actor.log_prob(&mean, &act).map_err(nn)?;
-                let ratio = (lp - old_lp).map_err(nn)?.exp().map_err(nn)?;
-                let clipped = ratio
-                    .clamp((1.0 - cfg.clip) as f32, (1.0 + cfg.clip) as f32)
-                    .map_err(nn)?;
-                let surr = (&ratio * &adv)
-                    .map_err(nn)?
-                    .minimum(&(clipped * &adv).map_err(nn)?)
-                    .map_err(nn)?;
-                let mut loss = surr.mean_all().map_err(nn)?.neg().map_err(nn)?;
+                let act = Tensor::from_slice(&ab, (m, a), dev)?;
+                let old_lp = Tensor::from_slice(&lb, m, dev)?;
+                let adv = Tensor::from_slice(&advb, m, dev)?;
+                let mean = self.actor.mean(&obs)?;
+                let lp = self.actor.log_prob(&mean, &act)?;
+                let ratio = (lp - old_lp)?.exp()?;
+                let clipped = ratio.clamp((1.0 - cfg.clip) as f32, (1.0 + cfg.clip) as f32)?;
+                let surr = (&ratio * &adv)?.minimum(&(clipped * &adv)?)?;
+                let mut loss = surr.mean_all()?.neg()?;
                 if cfg.entropy_coef > 0.0 {
-                    let h = (self.actor.entropy().map_err(nn)? * cfg.entropy_coef).map_err(nn)?;
-                    loss = (loss - h).map_err(nn)?;
+                    let h = (self.actor.entropy()? * cfg.entropy_coef)?;
+                    loss = (loss - h)?;
                 }
                 finite_loss(&loss, "PPO-Lagrangian actor")?;
-                let mut grads = loss.backward().map_err(nn)?;
+                let mut grads = loss.backward()?;
                 let vars = self.actor.params().vars();
-                clip_grad_norm(&mut grads, &vars, cfg.max_grad_norm).map_err(nn)?;
-                self.actor_opt.step(&grads).map_err(nn)?;
+                clip_grad_norm(&mut grads, &vars, cfg.max_grad_norm)?;
+                self.actor_opt.step(&grads)?;
                 pi_sum += scalar(&loss)?;
                 batches += 1;
             }
             iterations += 1;
             // Early stop on the mean KL(old ‖ new) over the whole epoch.
-            let new_mean = self.actor.mean(&all_obs).map_err(nn)?.detach();
+            let new_mean = self.actor.mean(&all_obs)?.detach();
             kl = scalar(
                 &self
                     .actor
-                    .kl_from(&old_mean, &old_log_std, &new_mean)
-                    .map_err(nn)?
-                    .mean_all()
-                    .map_err(nn)?,
+                    .kl_from(&old_mean, &old_log_std, &new_mean)?
+                    .mean_all()?,
             )?;
             if cfg.target_kl > 0.0 && kl > cfg.target_kl {
                 break;
@@ -397,12 +376,7 @@ impl PpoLagAgent {
     /// What follows from the networks and the epoch count: the cached log-std that `act` samples
     /// with, and the actor's learning rate on its linear schedule. After an update and a load.
     fn sync_with_epoch(&mut self) -> Result<()> {
-        self.log_std = self
-            .actor
-            .log_std()
-            .as_tensor()
-            .to_vec1::<f32>()
-            .map_err(nn)?;
+        self.log_std = self.actor.log_std().as_tensor().to_vec1::<f32>()?;
         if self.cfg.lr_decay {
             let left = 1.0 - self.state.epochs as f64 / self.total_epochs as f64;
             self.actor_opt.set_lr(self.cfg.actor_lr * left.max(0.0));
@@ -420,10 +394,9 @@ impl PpoLagAgent {
 }
 
 fn scalar(t: &Tensor) -> Result<f64> {
-    t.to_dtype(DType::F64)
-        .map_err(nn)?
+    t.to_dtype(DType::F64)?
         .to_scalar::<f64>()
-        .map_err(nn)
+        .map_err(Error::from)
 }
 
 /// One gradient step of a critic on its targets: mean squared error plus `l2` times the sum of
@@ -438,26 +411,21 @@ fn fit_critic(
     network: &str,
 ) -> Result<f64> {
     let m = targets.len();
-    let y = Tensor::from_slice(targets, m, obs.device()).map_err(nn)?;
-    let v = critic.forward(obs).map_err(nn)?.squeeze(1).map_err(nn)?;
-    let mse = (v - y)
-        .map_err(nn)?
-        .sqr()
-        .map_err(nn)?
-        .mean_all()
-        .map_err(nn)?;
+    let y = Tensor::from_slice(targets, m, obs.device())?;
+    let v = critic.forward(obs)?.squeeze(1)?;
+    let mse = (v - y)?.sqr()?.mean_all()?;
     let vars = critic.params().vars();
     let mut loss = mse.clone();
     if l2 > 0.0 {
         for var in &vars {
-            let sq = var.as_tensor().sqr().map_err(nn)?.sum_all().map_err(nn)?;
-            loss = (loss + (sq * l2).map_err(nn)?).map_err(nn)?;
+            let sq = var.as_tensor().sqr()?.sum_all()?;
+            loss = (loss + (sq * l2)?)?;
         }
     }
     finite_loss(&loss, network)?;
-    let mut grads = loss.backward().map_err(nn)?;
-    clip_grad_norm(&mut grads, &vars, max_grad_norm).map_err(nn)?;
-    opt.step(&grads).map_err(nn)?;
+    let mut grads = loss.backward()?;
+    clip_grad_norm(&mut grads, &vars, max_grad_norm)?;
+    opt.step(&grads)?;
     scalar(&mse)
 }
 
@@ -577,9 +545,7 @@ impl Agent for PpoLagAgent {
 
     /// The unfinished epoch is part of the agent's state, saved with or without a buffer.
     fn save(&self, dir: &Path, _with_buffer: bool) -> Result<()> {
-        self.params()
-            .save(dir.join("ppo_lag.safetensors"))
-            .map_err(nn)?;
+        self.params().save(dir.join("ppo_lag.safetensors"))?;
         let opts = [
             &self.actor_opt,
             &self.value_opt,
@@ -587,15 +553,13 @@ impl Agent for PpoLagAgent {
             &self.lagrange_opt,
         ];
         for (name, opt) in OPTIMISER_FILES.iter().zip(opts) {
-            opt.save(dir.join(name)).map_err(nn)?;
+            opt.save(dir.join(name))?;
         }
         write_json(&dir.join("ppo_lag_state.json"), &self.state)
     }
 
     fn load(&mut self, dir: &Path, _with_buffer: bool) -> Result<()> {
-        self.params()
-            .load(dir.join("ppo_lag.safetensors"))
-            .map_err(nn)?;
+        self.params().load(dir.join("ppo_lag.safetensors"))?;
         let opts = [
             &mut self.actor_opt,
             &mut self.value_opt,
@@ -603,7 +567,7 @@ impl Agent for PpoLagAgent {
             &mut self.lagrange_opt,
         ];
         for (name, opt) in OPTIMISER_FILES.iter().zip(opts) {
-            opt.load(dir.join(name)).map_err(nn)?;
+            opt.load(dir.join(name))?;
         }
         self.state = read_json(&dir.join("ppo_lag_state.json"))?;
         self.sync_with_epoch()

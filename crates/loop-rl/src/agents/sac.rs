@@ -14,7 +14,7 @@ use rand_distr::{Distribution, StandardNormal};
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 
-use super::{Agent, finite_loss, nn};
+use super::{Agent, finite_loss};
 use crate::buffer::Transition;
 use crate::buffer::{Batch, ReplayBuffer};
 use crate::config::SacConfig;
@@ -84,20 +84,15 @@ impl SacAgent {
         let (low, high) = action_space.bounds_f32();
         let act_dim = low.len();
         let mut init = seeds.rng("init");
-        let actor = TanhGaussian::new(obs_dim, &cfg.actor_hidden, &low, &high, &device, &mut init)
-            .map_err(nn)?;
-        let critics =
-            TwinQ::new(obs_dim + act_dim, &cfg.critic_hidden, &device, &mut init).map_err(nn)?;
-        let log_alpha = Var::new(cfg.init_log_alpha as f32, &device).map_err(nn)?;
-        let actor_opt =
-            Adam::plain(actor.params().vars(), AdamConfig::with_lr(cfg.actor_lr)).map_err(nn)?;
+        let actor = TanhGaussian::new(obs_dim, &cfg.actor_hidden, &low, &high, &device, &mut init)?;
+        let critics = TwinQ::new(obs_dim + act_dim, &cfg.critic_hidden, &device, &mut init)?;
+        let log_alpha = Var::new(cfg.init_log_alpha as f32, &device)?;
+        let actor_opt = Adam::plain(actor.params().vars(), AdamConfig::with_lr(cfg.actor_lr))?;
         let critic_opt = Adam::plain(
             critics.trainable().vars(),
             AdamConfig::with_lr(cfg.critic_lr),
-        )
-        .map_err(nn)?;
-        let alpha_opt =
-            Adam::plain(vec![log_alpha.clone()], AdamConfig::with_lr(cfg.alpha_lr)).map_err(nn)?;
+        )?;
+        let alpha_opt = Adam::plain(vec![log_alpha.clone()], AdamConfig::with_lr(cfg.alpha_lr))?;
         Ok(Self {
             target_entropy: -cfg.target_entropy_scale * act_dim as f64,
             cfg: cfg.clone(),
@@ -180,7 +175,7 @@ impl SacAgent {
         self.actor
             .net()
             .infer(&self.obs32, 1, &mut self.actor_out, &mut self.ws)
-            .map_err(nn)
+            .map_err(crate::Error::from)
     }
 
     fn scale(&self, unit: f32, j: usize) -> f32 {
@@ -194,85 +189,54 @@ impl SacAgent {
             .sample_into(&mut self.state.sample_rng, &mut self.batch);
         let (b, o, a) = (self.cfg.batch_size, self.obs_dim, self.act_dim);
         let dev = &self.device;
-        let obs = Tensor::from_slice(&self.batch.obs, (b, o), dev).map_err(nn)?;
-        let act = Tensor::from_slice(&self.batch.actions, (b, a), dev).map_err(nn)?;
-        let rew = Tensor::from_slice(&self.batch.rewards, b, dev).map_err(nn)?;
-        let next = Tensor::from_slice(&self.batch.next_obs, (b, o), dev).map_err(nn)?;
+        let obs = Tensor::from_slice(&self.batch.obs, (b, o), dev)?;
+        let act = Tensor::from_slice(&self.batch.actions, (b, a), dev)?;
+        let rew = Tensor::from_slice(&self.batch.rewards, b, dev)?;
+        let next = Tensor::from_slice(&self.batch.next_obs, (b, o), dev)?;
         let not_done: Vec<f32> = self.batch.terminated.iter().map(|t| 1.0 - t).collect();
-        let not_done = Tensor::from_vec(not_done, b, dev).map_err(nn)?;
-        let log_alpha = self.log_alpha.as_tensor().to_scalar::<f32>().map_err(nn)? as f64;
+        let not_done = Tensor::from_vec(not_done, b, dev)?;
+        let log_alpha = self.log_alpha.as_tensor().to_scalar::<f32>()? as f64;
         let alpha = log_alpha.exp();
 
         // Critic target: r + γ (1 − terminated) (min Q'(s', a') − α log π(a'|s')), a' ~ π(·|s').
-        let eps = self
-            .actor
-            .noise(b, dev, &mut self.state.update_rng)
-            .map_err(nn)?;
-        let next_pi = self.actor.sample_detached(&next, &eps).map_err(nn)?;
-        let next_in = Tensor::cat(&[&next, &next_pi.action.detach()], 1).map_err(nn)?;
-        let q_next = self.critics.min_target(&next_in).map_err(nn)?;
-        let soft = (q_next - (next_pi.log_prob.detach() * alpha).map_err(nn)?).map_err(nn)?;
-        let y = (rew + ((soft * not_done).map_err(nn)? * self.cfg.gamma).map_err(nn)?)
-            .map_err(nn)?
-            .detach();
-        let q = self
-            .critics
-            .forward(&Tensor::cat(&[&obs, &act], 1).map_err(nn)?)
-            .map_err(nn)?;
-        let err = q.broadcast_sub(&y.unsqueeze(0).map_err(nn)?).map_err(nn)?;
+        let eps = self.actor.noise(b, dev, &mut self.state.update_rng)?;
+        let next_pi = self.actor.sample_detached(&next, &eps)?;
+        let next_in = Tensor::cat(&[&next, &next_pi.action.detach()], 1)?;
+        let q_next = self.critics.min_target(&next_in)?;
+        let soft = (q_next - (next_pi.log_prob.detach() * alpha)?)?;
+        let y = (rew + ((soft * not_done)? * self.cfg.gamma)?)?.detach();
+        let q = self.critics.forward(&Tensor::cat(&[&obs, &act], 1)?)?;
+        let err = q.broadcast_sub(&y.unsqueeze(0)?)?;
         // Sum over the two critics of each one's mean squared error.
-        let q_loss = err
-            .sqr()
-            .map_err(nn)?
-            .mean(1)
-            .map_err(nn)?
-            .sum_all()
-            .map_err(nn)?;
+        let q_loss = err.sqr()?.mean(1)?.sum_all()?;
         finite_loss(&q_loss, "SAC critic")?;
-        self.critic_opt.backward_step(&q_loss).map_err(nn)?;
+        self.critic_opt.backward_step(&q_loss)?;
 
         // Actor: minimise E[α log π(a|s) − min Q(s, a)], a reparameterised, critics constant.
-        let eps = self
-            .actor
-            .noise(b, dev, &mut self.state.update_rng)
-            .map_err(nn)?;
-        let pi = self.actor.sample(&obs, &eps).map_err(nn)?;
-        let pi_in = Tensor::cat(&[&obs, &pi.action], 1).map_err(nn)?;
-        let q_pi = self.critics.min_detached(&pi_in).map_err(nn)?;
-        let pi_loss = ((&pi.log_prob * alpha).map_err(nn)? - &q_pi)
-            .map_err(nn)?
-            .mean_all()
-            .map_err(nn)?;
+        let eps = self.actor.noise(b, dev, &mut self.state.update_rng)?;
+        let pi = self.actor.sample(&obs, &eps)?;
+        let pi_in = Tensor::cat(&[&obs, &pi.action], 1)?;
+        let q_pi = self.critics.min_detached(&pi_in)?;
+        let pi_loss = ((&pi.log_prob * alpha)? - &q_pi)?.mean_all()?;
         finite_loss(&pi_loss, "SAC actor")?;
-        self.actor_opt.backward_step(&pi_loss).map_err(nn)?;
+        self.actor_opt.backward_step(&pi_loss)?;
 
         // Temperature: minimise −log α · E[log π + target entropy].
-        let log_prob_mean = pi
-            .log_prob
-            .detach()
-            .mean_all()
-            .map_err(nn)?
-            .to_scalar::<f32>()
-            .map_err(nn)? as f64;
+        let log_prob_mean = pi.log_prob.detach().mean_all()?.to_scalar::<f32>()? as f64;
         if self.cfg.learn_alpha {
-            let alpha_loss = (self.log_alpha.as_tensor() * -(log_prob_mean + self.target_entropy))
-                .map_err(nn)?;
+            let alpha_loss = (self.log_alpha.as_tensor() * -(log_prob_mean + self.target_entropy))?;
             finite_loss(&alpha_loss, "SAC temperature (log α)")?;
-            self.alpha_opt.backward_step(&alpha_loss).map_err(nn)?;
+            self.alpha_opt.backward_step(&alpha_loss)?;
         }
-        self.critics.update_target(self.cfg.tau).map_err(nn)?;
+        self.critics.update_target(self.cfg.tau)?;
 
         let s = &mut self.state.stats;
         s.n += 1;
-        s.q_loss += q_loss.to_scalar::<f32>().map_err(nn)? as f64;
-        s.pi_loss += pi_loss.to_scalar::<f32>().map_err(nn)? as f64;
+        s.q_loss += q_loss.to_scalar::<f32>()? as f64;
+        s.pi_loss += pi_loss.to_scalar::<f32>()? as f64;
         s.alpha += alpha;
         s.entropy += -log_prob_mean;
-        s.q_mean += q_pi
-            .mean_all()
-            .map_err(nn)?
-            .to_scalar::<f32>()
-            .map_err(nn)? as f64;
+        s.q_mean += q_pi.mean_all()?.to_scalar::<f32>()? as f64;
         self.state.updates += 1;
         Ok(())
     }
@@ -337,18 +301,13 @@ impl Agent for SacAgent {
     }
 
     fn save(&self, dir: &Path, with_buffer: bool) -> Result<()> {
-        self.params()
-            .save(dir.join("sac.safetensors"))
-            .map_err(nn)?;
+        self.params().save(dir.join("sac.safetensors"))?;
         self.actor_opt
-            .save(dir.join("sac_actor_adam.safetensors"))
-            .map_err(nn)?;
+            .save(dir.join("sac_actor_adam.safetensors"))?;
         self.critic_opt
-            .save(dir.join("sac_critic_adam.safetensors"))
-            .map_err(nn)?;
+            .save(dir.join("sac_critic_adam.safetensors"))?;
         self.alpha_opt
-            .save(dir.join("sac_alpha_adam.safetensors"))
-            .map_err(nn)?;
+            .save(dir.join("sac_alpha_adam.safetensors"))?;
         write_json(&dir.join("sac_state.json"), &self.state)?;
         if with_buffer {
             self.buffer.save(&dir.join("replay.npz"))?;
@@ -357,18 +316,13 @@ impl Agent for SacAgent {
     }
 
     fn load(&mut self, dir: &Path, with_buffer: bool) -> Result<()> {
-        self.params()
-            .load(dir.join("sac.safetensors"))
-            .map_err(nn)?;
+        self.params().load(dir.join("sac.safetensors"))?;
         self.actor_opt
-            .load(dir.join("sac_actor_adam.safetensors"))
-            .map_err(nn)?;
+            .load(dir.join("sac_actor_adam.safetensors"))?;
         self.critic_opt
-            .load(dir.join("sac_critic_adam.safetensors"))
-            .map_err(nn)?;
+            .load(dir.join("sac_critic_adam.safetensors"))?;
         self.alpha_opt
-            .load(dir.join("sac_alpha_adam.safetensors"))
-            .map_err(nn)?;
+            .load(dir.join("sac_alpha_adam.safetensors"))?;
         self.state = read_json(&dir.join("sac_state.json"))?;
         if with_buffer {
             self.buffer.load(&dir.join("replay.npz"))?;

@@ -12,7 +12,6 @@ use rand::Rng;
 use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 
-use super::nn;
 use crate::config::ModelConfig;
 use crate::error::{Error, IoContext, Result};
 use crate::normalise::Normaliser;
@@ -169,7 +168,7 @@ impl DynamicsModel {
         let mut free = self.net.biases().to_vec();
         free.extend(self.bounds.trainable());
         groups.push(ParamGroup::new(free, 0.0));
-        Adam::new(groups, AdamConfig::with_lr(cfg.lr)).map_err(nn)
+        Adam::new(groups, AdamConfig::with_lr(cfg.lr)).map_err(Error::Model)
     }
 
     /// A fresh ensemble for `obs_dim` observations and `act_dim` actions; `rng` initialises the
@@ -195,7 +194,7 @@ impl DynamicsModel {
             &device,
             rng,
         )
-        .map_err(nn)?;
+        .map_err(Error::Model)?;
         let bounds = LogVarBounds::new(
             out_dim,
             cfg.logvar_min as f32,
@@ -203,7 +202,7 @@ impl DynamicsModel {
             cfg.learn_logvar_bounds,
             &device,
         )
-        .map_err(nn)?;
+        .map_err(Error::Model)?;
         let elites: Vec<usize> = (0..cfg.elites).collect();
         let elite_net = build_elite_net(&net, &elites)?;
         let norm = Normaliser::identity(obs_dim + act_dim);
@@ -325,7 +324,7 @@ impl DynamicsModel {
             .as_detached_tensor()
             .flatten_all()
             .and_then(|t| t.to_vec1::<f32>())
-            .map_err(|e| nn(e.into()))?;
+            .map_err(|e| Error::Model(e.into()))?;
         let d = self.bounds.dim();
         self.lo = b[..d].to_vec();
         self.hi = b[d..].to_vec();
@@ -395,7 +394,7 @@ impl DynamicsModel {
             &mut ws.out[..out_len],
             &mut ws.infer,
         )
-        .map_err(nn)?;
+        .map_err(Error::Model)?;
         let (lo, hi) = (&self.lo, &self.hi);
         for row in ws.out[..out_len].chunks_exact_mut(2 * d) {
             for j in 0..d {
@@ -538,7 +537,7 @@ impl DynamicsModel {
             let lv = self.bounds.apply(&out.narrow(rank - 1, d, d)?)?;
             Ok(Tensor::cat(&[&mu, &lv], rank - 1)?)
         };
-        f().map_err(nn)
+        f().map_err(Error::Model)
     }
 
     /// All parameters by name: the network (`net.l{i}.weight`, `net.l{i}.bias`) and
@@ -585,12 +584,13 @@ impl DynamicsModel {
     pub fn load_for(dir: &Path, obs_dim: usize, act_dim: usize) -> Result<Self> {
         let model = Self::load(dir)?;
         if (model.obs_dim, model.act_dim) != (obs_dim, act_dim) {
-            return Err(Error::Input(format!(
-                "{}: the model is for {}+{} dims, this task has {obs_dim}+{act_dim}",
-                dir.display(),
-                model.obs_dim,
-                model.act_dim
-            )));
+            return Err(Error::ModelDims {
+                dir: dir.to_path_buf(),
+                model_obs: model.obs_dim,
+                model_act: model.act_dim,
+                obs_dim,
+                act_dim,
+            });
         }
         Ok(model)
     }
@@ -756,5 +756,5 @@ fn build_elite_net(net: &EnsembleMlp, elites: &[usize]) -> Result<EnsembleMlp> {
         }
         Ok(copy)
     };
-    f().map_err(nn)
+    f().map_err(Error::Model)
 }

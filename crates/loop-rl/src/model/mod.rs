@@ -17,10 +17,3 @@ pub mod trainer;
 pub use ensemble::{DynamicsModel, Members, PredictWorkspace};
 pub use planning::ModelDynamics;
 pub use trainer::{FitReport, FitStop};
-
-use crate::error::Error;
-
-/// A loop-nn error as this crate's error, naming the model.
-pub(crate) fn nn(e: loop_nn::Error) -> Error {
-    Error::Input(format!("dynamics model: {e}"))
-}

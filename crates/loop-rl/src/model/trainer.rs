@@ -8,7 +8,6 @@ use rand::Rng;
 use rand::seq::SliceRandom;
 
 use super::ensemble::{DynamicsModel, validate};
-use super::nn;
 use crate::buffer::Transitions;
 use crate::error::{Error, Result};
 use crate::normalise::Normaliser;
@@ -306,7 +305,7 @@ impl DynamicsModel {
             opt.backward_step(&loss)?;
             Ok(value)
         };
-        let v = f().map_err(nn)?;
+        let v = f().map_err(Error::Model)?;
         if !v.is_finite() {
             return Err(Error::Input(format!(
                 "model training diverged (loss {v}); check the data for non-finite or huge values, or lower model.lr"
@@ -324,7 +323,7 @@ impl DynamicsModel {
                     v.as_detached_tensor()
                         .flatten_all()
                         .and_then(|t| t.to_vec1::<f32>())
-                        .map_err(|e| nn(e.into()))?,
+                        .map_err(|e| Error::Model(e.into()))?,
                 );
             }
         }
@@ -352,8 +351,9 @@ impl DynamicsModel {
             .zip(self.net.biases())
             .flat_map(|(w, b)| [w, b]);
         for (v, s) in vars.zip(snap) {
-            let t = Tensor::from_vec(s, v.dims(), &Device::Cpu).map_err(|e| nn(e.into()))?;
-            v.set(&t).map_err(|e| nn(e.into()))?;
+            let t =
+                Tensor::from_vec(s, v.dims(), &Device::Cpu).map_err(|e| Error::Model(e.into()))?;
+            v.set(&t).map_err(|e| Error::Model(e.into()))?;
         }
         Ok(())
     }
@@ -369,7 +369,7 @@ fn holdout_mse(
     out: &mut [f32],
     ws: &mut InferenceWorkspace,
 ) -> Result<Vec<f64>> {
-    net.infer(x, rows, true, out, ws).map_err(nn)?;
+    net.infer(x, rows, true, out, ws).map_err(Error::Model)?;
     let e = net.members();
     let per = rows * 2 * d;
     Ok((0..e)

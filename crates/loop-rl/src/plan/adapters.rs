@@ -12,10 +12,6 @@ use loop_nn::{EnsembleMlp, InferenceWorkspace, TanhGaussian, TwinQ};
 use rand::RngCore;
 use rand_distr::{Distribution, StandardNormal};
 
-fn nn(e: loop_nn::Error) -> Error {
-    Error::Input(format!("planner networks: {e}"))
-}
-
 fn grow(v: &mut Vec<f32>, n: usize) {
     if v.len() < n {
         v.resize(n, 0.0);
@@ -82,7 +78,7 @@ impl Value for CriticValue<'_> {
             &mut ws.out[..2 * rows],
             &mut ws.infer,
         )
-        .map_err(nn)?;
+        .map_err(Error::PlannerNetwork)?;
         let (q1, q2) = ws.out[..2 * rows].split_at(rows);
         match which {
             TerminalQ::Q1 => out.copy_from_slice(q1),
@@ -138,7 +134,7 @@ impl DeterministicActor<'_> {
         self.net
             .net()
             .infer(obs, rows, &mut ws.out[..rows * 2 * a], &mut ws.infer)
-            .map_err(nn)?;
+            .map_err(Error::PlannerNetwork)?;
         Ok(())
     }
 }

@@ -245,9 +245,6 @@ fn format_csv(v: f64) -> String {
     }
 }
 
-/// Marks the error of [`read_columns`] for a column the file lacks (see [`is_missing_column`]).
-const MISSING_COLUMN: &str = ": no column `";
-
 /// The named columns of a `metrics.csv`, one vector per name with one entry per row (`None` for an
 /// empty or non-numeric cell). A missing column is an error naming the file and its columns.
 pub fn read_columns(path: &Path, names: &[&str]) -> crate::Result<Vec<Vec<Option<f64>>>> {
@@ -259,13 +256,14 @@ pub fn read_columns(path: &Path, names: &[&str]) -> crate::Result<Vec<Vec<Option
     let index = names
         .iter()
         .map(|name| {
-            header.iter().position(|h| h == name).ok_or_else(|| {
-                Error::Input(format!(
-                    "{}{MISSING_COLUMN}{name}` (columns: {})",
-                    path.display(),
-                    header.join(", ")
-                ))
-            })
+            header
+                .iter()
+                .position(|h| h == name)
+                .ok_or_else(|| Error::MissingColumn {
+                    path: path.to_path_buf(),
+                    name: name.to_string(),
+                    columns: header.iter().map(|h| h.to_string()).collect(),
+                })
         })
         .collect::<crate::Result<Vec<usize>>>()?;
     let mut out = vec![Vec::new(); names.len()];
@@ -280,7 +278,7 @@ pub fn read_columns(path: &Path, names: &[&str]) -> crate::Result<Vec<Vec<Option
 
 /// Whether an error of [`read_columns`] is a missing column.
 pub fn is_missing_column(e: &crate::Error) -> bool {
-    matches!(e, crate::Error::Input(m) if m.contains(MISSING_COLUMN))
+    matches!(e, crate::Error::MissingColumn { .. })
 }
 
 #[cfg(test)]
