@@ -827,7 +827,12 @@ fn cmd_train(args: TrainArgs) -> anyhow::Result<()> {
         train_online(&config, agent.as_mut(), &run, resume, &train::INTERRUPTED)?
     };
     // A missing font must not cost the run its exit status: the metrics are already written.
-    let plots = match plot::plot_run(&run.path, &spec.id, &config.run.algo, config.run.seed) {
+    let plots = match plot::plot_run(
+        &run.path,
+        &spec.id,
+        config.run.algo.as_str(),
+        config.run.seed,
+    ) {
         Ok(paths) => paths,
         Err(e) => {
             eprintln!("warning: no learning-curve plot: {e}");

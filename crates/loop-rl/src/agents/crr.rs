@@ -17,7 +17,7 @@ use serde::{Deserialize, Serialize};
 use super::{OfflineAgent, finite_loss};
 use crate::buffer::Batch;
 use crate::buffer::TransitionData;
-use crate::config::{CrrConfig, TerminalQ};
+use crate::config::{CrrConfig, CrrWeight, TerminalQ};
 use crate::error::{Error, Result};
 use crate::io::{read_json, write_json};
 use crate::plan::{
@@ -28,12 +28,12 @@ use crate::seeding::Seeds;
 
 /// The CRR weight of each advantage.
 pub fn crr_weights(advantages: &[f32], cfg: &CrrConfig) -> Vec<f32> {
-    match cfg.weight.as_str() {
-        "binary" => advantages
+    match cfg.weight {
+        CrrWeight::Binary => advantages
             .iter()
             .map(|&a| if a > 0.0 { 1.0 } else { 0.0 })
             .collect(),
-        _ => advantages
+        CrrWeight::Exp => advantages
             .iter()
             .map(|&a| ((a as f64 / cfg.beta).exp().min(cfg.max_weight)) as f32)
             .collect(),
@@ -331,11 +331,11 @@ mod tests {
     fn binary_and_exponential_weights() {
         let adv = [-1.0f32, 0.0, 0.5, 10.0];
         let mut cfg = CrrConfig {
-            weight: "binary".into(),
+            weight: CrrWeight::Binary,
             ..CrrConfig::default()
         };
         assert_eq!(crr_weights(&adv, &cfg), vec![0.0, 0.0, 1.0, 1.0]);
-        cfg.weight = "exp".into();
+        cfg.weight = CrrWeight::Exp;
         cfg.beta = 2.0;
         let w = crr_weights(&adv, &cfg);
         assert!((w[0] - (-0.5f32).exp()).abs() < 1e-6);

@@ -20,7 +20,7 @@ pub use sac::SacAgent;
 use std::path::Path;
 
 use crate::buffer::Transition;
-use crate::config::Config;
+use crate::config::{Algo, Config};
 use crate::error::{Error, Result};
 use crate::report::Row;
 use crate::seeding::Seeds;
@@ -57,22 +57,22 @@ pub fn build(config: &Config, env: &dyn Env) -> Result<Box<dyn Agent>> {
             &seeds,
         )?))
     };
-    match config.run.algo.as_str() {
-        "random" => Ok(Box::new(RandomAgent::new(
+    match config.run.algo {
+        Algo::Random => Ok(Box::new(RandomAgent::new(
             &spec.action_space,
             seeds.rng("policy"),
         ))),
-        "sac" => Ok(Box::new(SacAgent::new(
+        Algo::Sac => Ok(Box::new(SacAgent::new(
             &config.sac,
             spec.obs_dim(),
             &spec.action_space,
             &seeds,
         )?)),
-        "loop-sac" => planning(LoopMode::LoopSac),
-        "sac-evalloop" => planning(LoopMode::SacEvalLoop),
-        "pets" => planning(LoopMode::Pets),
-        "safeloop" => planning(LoopMode::SafeLoop),
-        "ppo-lag" => Ok(Box::new(PpoLagAgent::new(
+        Algo::LoopSac => planning(LoopMode::LoopSac),
+        Algo::SacEvalLoop => planning(LoopMode::SacEvalLoop),
+        Algo::Pets => planning(LoopMode::Pets),
+        Algo::SafeLoop => planning(LoopMode::SafeLoop),
+        Algo::PpoLag => Ok(Box::new(PpoLagAgent::new(
             &config.ppo_lag,
             config.run.steps,
             spec.obs_dim(),
@@ -80,7 +80,7 @@ pub fn build(config: &Config, env: &dyn Env) -> Result<Box<dyn Agent>> {
             &seeds,
         )?)),
         other => Err(Error::Input(format!(
-            "run.algo `{other}` is not implemented"
+            "run.algo `{other}` learns offline: pass --dataset FILE (offline.dataset)"
         ))),
     }
 }
@@ -88,20 +88,20 @@ pub fn build(config: &Config, env: &dyn Env) -> Result<Box<dyn Agent>> {
 /// The offline learner that `config.run.algo` names (`crr`, `plas`, `loop-crr`, `loop-plas`),
 /// for this task.
 pub fn build_offline(config: &Config, env: &dyn Env) -> Result<Box<dyn OfflineAgent>> {
-    if crate::config::OFFLINE_LOOP_ALGOS.contains(&config.run.algo.as_str()) {
+    if config.run.algo.is_offline_loop() {
         return Ok(Box::new(build_loop_offline(config, env)?));
     }
-    build_offline_base(config, env, &config.run.algo)
+    build_offline_base(config, env, config.run.algo)
 }
 
 /// The base learner `algo` (`crr` or `plas`).
-fn build_offline_base(config: &Config, env: &dyn Env, algo: &str) -> Result<Box<dyn OfflineAgent>> {
+fn build_offline_base(config: &Config, env: &dyn Env, algo: Algo) -> Result<Box<dyn OfflineAgent>> {
     let seeds = Seeds::new(config.run.seed);
     let spec = env.spec();
     let (obs_dim, space) = (spec.obs_dim(), &spec.action_space);
     Ok(match algo {
-        "crr" => Box::new(CrrAgent::new(&config.crr, obs_dim, space, &seeds)?),
-        "plas" => Box::new(PlasAgent::new(&config.plas, obs_dim, space, &seeds)?),
+        Algo::Crr => Box::new(CrrAgent::new(&config.crr, obs_dim, space, &seeds)?),
+        Algo::Plas => Box::new(PlasAgent::new(&config.plas, obs_dim, space, &seeds)?),
         other => {
             return Err(Error::Input(format!(
                 "run.algo `{other}` is not an offline algorithm"
@@ -112,14 +112,14 @@ fn build_offline_base(config: &Config, env: &dyn Env, algo: &str) -> Result<Box<
 
 /// LOOP offline (`loop-crr`, `loop-plas`): the base learner under ARC-offline.
 pub fn build_loop_offline(config: &Config, env: &dyn Env) -> Result<LoopOfflineAgent> {
-    let algo = config.run.algo.as_str();
-    let Some(base_algo) = algo.strip_prefix("loop-") else {
+    let algo = config.run.algo;
+    let Some(base_algo) = algo.base_learner() else {
         return Err(Error::Input(format!(
             "run.algo `{algo}` is not a LOOP offline algorithm (loop-crr, loop-plas)"
         )));
     };
     let base = build_offline_base(config, env, base_algo)?;
-    let gamma = if base_algo == "plas" {
+    let gamma = if base_algo == Algo::Plas {
         config.plas.gamma
     } else {
         config.crr.gamma

@@ -20,6 +20,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use crate::buffer::TransitionData;
+pub use crate::config::NextObs;
 use crate::error::{Error, Result};
 pub use score::{ReferenceScores, normalised_score};
 
@@ -60,31 +61,6 @@ pub struct Dataset {
     pub timeouts: Vec<bool>,
     pub next_observations: Option<Vec<f32>>,
     pub meta: DatasetMeta,
-}
-
-/// Which next observation a Q-learning transition takes.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum NextObs {
-    /// The file's `next_observations` when it has them, else `observations[i + 1]`. The two
-    /// agree everywhere except at terminal rows, where `observations[i + 1]` is already the next
-    /// episode's first observation (a transition no dynamics model should learn).
-    #[default]
-    Auto,
-    /// Always `observations[i + 1]`: D4RL's `qlearning_dataset` bit for bit.
-    Shifted,
-}
-
-impl std::str::FromStr for NextObs {
-    type Err = Error;
-    fn from_str(s: &str) -> Result<Self> {
-        match s {
-            "auto" => Ok(Self::Auto),
-            "shifted" => Ok(Self::Shifted),
-            other => Err(Error::Input(format!(
-                "unknown next-observation source `{other}`: use `auto` (the file's next_observations when present) or `shifted` (observations[i + 1], as D4RL's qlearning_dataset)"
-            ))),
-        }
-    }
 }
 
 /// Summary statistics of a dataset (what `loop-rl dataset info` prints).

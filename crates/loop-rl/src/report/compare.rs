@@ -96,7 +96,7 @@ fn run_identity(dir: &Path) -> Result<(String, String, u64)> {
             .unwrap_or_else(|| default.to_string())
     };
     let task = text_of("env", "id", &defaults.env.id);
-    let algo = text_of("run", "algo", &defaults.run.algo);
+    let algo = text_of("run", "algo", defaults.run.algo.as_str());
     let label = text_of("run", "label", "");
     let seed = get("run", "seed")
         .and_then(|v| v.as_integer())

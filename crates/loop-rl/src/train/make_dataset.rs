@@ -18,7 +18,7 @@ use rand::Rng;
 
 use crate::agents::{Agent, SacAgent};
 use crate::buffer::ReplayBuffer;
-use crate::config::Config;
+use crate::config::{Algo, Config};
 use crate::data::{Dataset, DatasetMeta};
 use crate::error::{Error, Result};
 use crate::report::metrics::read_columns;
@@ -156,7 +156,7 @@ impl MakeSpec {
                 self.format
             )));
         }
-        if self.config.run.algo != "sac" {
+        if self.config.run.algo != Algo::Sac {
             return Err(Error::Input(format!(
                 "datasets come from a SAC run; run.algo is `{}`",
                 self.config.run.algo
@@ -199,7 +199,7 @@ pub fn make(
     let source = if spec.kinds.iter().any(|k| k.needs_sac()) {
         if spec.source_run.join("config.toml").exists() {
             let (_, existing) = RunDir::open(&spec.source_run)?;
-            if existing.env.id != config.env.id || existing.run.algo != "sac" {
+            if existing.env.id != config.env.id || existing.run.algo != Algo::Sac {
                 return Err(Error::Input(format!(
                     "{} is a {} run on {}, not a SAC run on {}; name another --source (or --out)",
                     spec.source_run.display(),

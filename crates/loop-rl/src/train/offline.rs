@@ -31,7 +31,7 @@ pub const OFFLINE_COLUMNS: [&str; 4] = [
 /// for a transitions `.npz`).
 pub fn load_dataset(config: &Config) -> Result<(TransitionData, Option<ReferenceScores>)> {
     let path = std::path::Path::new(&config.offline.dataset);
-    let next: NextObs = config.offline.next_obs.parse()?;
+    let next: NextObs = config.offline.next_obs;
     if path.extension().is_some_and(|e| e == "npz")
         && crate::data::npz::is_transitions_layout(path)?
     {

@@ -28,7 +28,7 @@ pub fn default_path(config: &Config) -> PathBuf {
         .to_string();
     PathBuf::from("runs")
         .join(&config.env.id)
-        .join(&config.run.algo)
+        .join(config.run.algo.as_str())
         .join(format!("{}-{stamp}", config.run.seed))
 }
 
@@ -77,7 +77,7 @@ fn fnv1a(bytes: &[u8]) -> String {
 
 fn identity(config: &Config, config_text: &str) -> RunIdentity {
     RunIdentity {
-        algo: config.run.algo.clone(),
+        algo: config.run.algo.to_string(),
         env_id: config.env.id.clone(),
         seed: config.run.seed,
         config_hash: fnv1a(config_text.as_bytes()),
@@ -280,7 +280,10 @@ fn drop_retired_keys(text: &str, file: &Path) -> Result<String> {
         .get("run")
         .and_then(|r| r.get("algo"))
         .and_then(|a| a.as_str())
-        .is_some_and(|a| !crate::config::OFFLINE_ALGOS.contains(&a));
+        .is_some_and(|a| {
+            a.parse::<crate::config::Algo>()
+                .is_ok_and(|a| !a.is_offline())
+        });
     if online
         && let Some(toml::Value::Table(t)) = table.get_mut("offline")
         && t.get("dataset")

@@ -14,7 +14,7 @@ use super::online::{Resume, build_env};
 use super::run_dir::RunDir;
 use crate::agents;
 use crate::buffer::TransitionData;
-use crate::config::{Config, ConfigBuilder, OFFLINE_ALGOS, OFFLINE_LOOP_ALGOS, table4_preset};
+use crate::config::{Config, ConfigBuilder, table4_preset};
 use crate::data::{DatasetMeta, ReferenceScores};
 use crate::error::{Error, Result};
 
@@ -83,9 +83,9 @@ pub fn resolve(layers: &Layers) -> Result<Resolved> {
             None,
         )?
         .peek()?;
-    let algo = first.run.algo.as_str();
+    let algo = first.run.algo;
     let dataset = first.offline.dataset.clone();
-    if dataset.is_empty() || !OFFLINE_ALGOS.contains(&algo) {
+    if dataset.is_empty() || !algo.is_offline() {
         // Online runs, and offline ones without a dataset (validation names what is missing).
         let config = layers
             .apply(ConfigBuilder::new(), layers.preset.as_deref(), None)?
@@ -109,7 +109,7 @@ pub fn resolve(layers: &Layers) -> Result<Resolved> {
     };
     let task = env_id.clone().unwrap_or_else(|| first.env.id.clone());
     let planner_preset = match &layers.preset {
-        None if OFFLINE_LOOP_ALGOS.contains(&algo) => Some(
+        None if algo.is_offline_loop() => Some(
             table4_preset(algo, &task, meta.kind.as_deref().unwrap_or_default())
                 .unwrap_or_else(|| "arc-offline".into()),
         ),
@@ -151,7 +151,7 @@ pub struct Start {
 
 /// Whether the run's algorithm learns from a dataset (the offline loop).
 pub fn is_offline(config: &Config) -> bool {
-    OFFLINE_ALGOS.contains(&config.run.algo.as_str())
+    config.run.algo.is_offline()
 }
 
 /// Checks that a run of `config` can start: the task builds, the agent builds for it, an offline

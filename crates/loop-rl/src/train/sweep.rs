@@ -14,7 +14,7 @@ use super::eval::evaluate;
 use super::online::build_env;
 use super::{RunDir, load_dataset};
 use crate::agents::{LoopOfflineAgent, OfflineAgent, build_loop_offline};
-use crate::config::{Config, OFFLINE_LOOP_ALGOS, Pessimism};
+use crate::config::{Config, Pessimism};
 use crate::data::{ReferenceScores, normalised_score};
 use crate::error::{Error, IoContext, Result};
 use crate::seeding::Seeds;
@@ -266,7 +266,7 @@ pub fn offline_sweep(
         ));
     }
     let (run_dir, config) = RunDir::open(run)?;
-    if !OFFLINE_LOOP_ALGOS.contains(&config.run.algo.as_str()) {
+    if !config.run.algo.is_offline_loop() {
         return Err(Error::Input(format!(
             "{} is a `{}` run; the sweep plans with a LOOP offline run (train --algo loop-crr or loop-plas)",
             run.display(),

@@ -1,0 +1,168 @@
+//! Named partial configs: the tasks' presets (`presets/*.toml`) and Table 4's ARC-offline
+//! settings per dataset.
+
+use super::Algo;
+
+/// Appendix C.3, Table 4: ARC-offline's settings per dataset, found by the authors' grid search.
+/// (base, task family, dataset kind, h, 1/η, β_pess, σ). The table lists 1/η, the factor of R in
+/// the authors' weights exp((1/η)(R − max R)); `planner.temperature` is η.
+pub const TABLE4: &[(&str, &str, &str, usize, f64, f64, f64)] = &[
+    ("crr", "hopper", "random", 2, 10.0, 0.5, 0.4),
+    ("crr", "halfcheetah", "random", 2, 0.01, 5.0, 0.4),
+    ("crr", "walker2d", "random", 4, 3.0, 0.0, 0.05),
+    ("crr", "hopper", "medium", 2, 3.0, 1.0, 0.01),
+    ("crr", "halfcheetah", "medium", 2, 0.01, 0.0, 0.01),
+    ("crr", "walker2d", "medium", 2, 0.1, 0.5, 0.05),
+    ("crr", "hopper", "medium-replay", 4, 0.03, 0.5, 0.01),
+    ("crr", "halfcheetah", "medium-replay", 2, 1.0, 0.5, 0.01),
+    ("crr", "walker2d", "medium-replay", 4, 1.0, 0.5, 0.1),
+    ("crr", "hopper", "medium-expert", 4, 0.1, 1.0, 0.05),
+    ("crr", "halfcheetah", "medium-expert", 2, 0.01, 5.0, 0.01),
+    ("crr", "walker2d", "medium-expert", 4, 0.01, 1.0, 0.01),
+    ("plas", "hopper", "random", 4, 3.0, 0.5, 0.4),
+    ("plas", "halfcheetah", "random", 2, 1.0, 0.0, 0.01),
+    ("plas", "walker2d", "random", 10, 10.0, 0.0, 0.05),
+    ("plas", "hopper", "medium", 2, 10.0, 0.5, 0.01),
+    ("plas", "halfcheetah", "medium", 2, 0.01, 1.0, 0.01),
+    ("plas", "walker2d", "medium", 4, 3.0, 0.0, 0.01),
+    ("plas", "hopper", "medium-replay", 2, 3.0, 1.0, 0.01),
+    ("plas", "halfcheetah", "medium-replay", 2, 0.03, 5.0, 0.01),
+    ("plas", "walker2d", "medium-replay", 4, 0.01, 0.5, 0.01),
+    ("plas", "hopper", "medium-expert", 4, 0.1, 5.0, 0.01),
+    ("plas", "halfcheetah", "medium-expert", 2, 0.01, 0.5, 0.05),
+    ("plas", "walker2d", "medium-expert", 2, 10.0, 1.0, 0.01),
+];
+
+/// ARC-offline without a Table 4 entry: Table 4's most common h, β_pess and σ, and η = 1.
+pub const ARC_OFFLINE_DEFAULT: (usize, f64, f64, f64) = (2, 1.0, 0.5, 0.01);
+
+/// The ARC-offline planner section (β = 1, one iteration) with horizon `h`, 1/η, β_pess and σ.
+pub fn arc_offline_toml(h: usize, inv_eta: f64, beta_pess: f64, sigma: f64) -> String {
+    format!(
+        "[planner]\nkind = \"arc\"\nactor_fraction = 1.0\niterations = 1\nhorizon = {h}\n\
+         temperature = {:?}\nbeta_pess = {beta_pess:?}\nactor_noise_std = {sigma:?}\n",
+        1.0 / inv_eta
+    )
+}
+
+/// The name of the Table 4 preset of `algo` (`loop-crr`, `loop-plas`) on a dataset of `kind` for
+/// task `env_id` (e.g. `loop-crr/hopper-medium`), when Table 4 has one.
+pub fn table4_preset(algo: Algo, env_id: &str, kind: &str) -> Option<String> {
+    let base = algo.base_learner()?.as_str();
+    let family = env_id.split("-v").next()?.to_ascii_lowercase();
+    TABLE4
+        .iter()
+        .find(|(b, f, k, ..)| *b == base && *f == family && *k == kind)
+        .map(|(_, f, k, ..)| format!("loop-{base}/{f}-{k}"))
+}
+
+/// Every Table 4 preset: (name, description, TOML).
+pub fn table4_presets() -> Vec<(String, String, String)> {
+    TABLE4
+        .iter()
+        .map(|&(base, family, kind, h, inv_eta, bp, sigma)| {
+            (
+                format!("loop-{base}/{family}-{kind}"),
+                format!(
+                    "ARC-offline on LOOP-{} for {family}-{kind} (Table 4): h {h}, 1/η {inv_eta}, β_pess {bp}, σ {sigma}",
+                    base.to_ascii_uppercase()
+                ),
+                arc_offline_toml(h, inv_eta, bp, sigma),
+            )
+        })
+        .chain(std::iter::once({
+            let (h, inv_eta, bp, sigma) = ARC_OFFLINE_DEFAULT;
+            (
+                "arc-offline".to_string(),
+                format!(
+                    "ARC-offline (β = 1, one iteration) with h {h}, 1/η {inv_eta}, β_pess {bp}, σ {sigma}"
+                ),
+                arc_offline_toml(h, inv_eta, bp, sigma),
+            )
+        }))
+        .collect()
+}
+
+/// Named partial configs: (name, what it is, TOML).
+pub const PRESETS: &[(&str, &str, &str)] = &[
+    (
+        "pendulum",
+        "Pendulum-v1, 10k steps, evaluation every 1k",
+        include_str!("../../presets/pendulum.toml"),
+    ),
+    (
+        "mountaincar",
+        "MountainCarContinuous-v0, 50k steps",
+        include_str!("../../presets/mountaincar.toml"),
+    ),
+    (
+        "halfcheetah",
+        "HalfCheetah-v5, 100k steps, Table 3 ARC settings",
+        include_str!("../../presets/halfcheetah.toml"),
+    ),
+    (
+        "hopper",
+        "Hopper-v5, 100k steps, Table 3 ARC settings",
+        include_str!("../../presets/hopper.toml"),
+    ),
+    (
+        "walker2d",
+        "Walker2d-v5, 100k steps, Table 3 ARC settings",
+        include_str!("../../presets/walker2d.toml"),
+    ),
+    (
+        "ant",
+        "AntTruncatedObs-v5, 100k steps, Table 3 ARC settings",
+        include_str!("../../presets/ant.toml"),
+    ),
+    (
+        "humanoid",
+        "HumanoidTruncatedObs-v5, 100k steps, Table 3 ARC settings",
+        include_str!("../../presets/humanoid.toml"),
+    ),
+    (
+        "swimmer",
+        "SwimmerFixed-v5 (the authors' fixed swimmer), 100k steps, Table 3 ARC settings",
+        include_str!("../../presets/swimmer.toml"),
+    ),
+    (
+        "pengoal",
+        "PenGoal-v1 (Adroit pen, goals 0.7 + N(0, 0.1), 100-step episodes), 100k steps, Table 3 ARC settings",
+        include_str!("../../presets/pengoal.toml"),
+    ),
+    (
+        "claw",
+        "Claw-v1 (PDDM's D'Claw turning a valve, 500-step episodes), 100k steps, Table 3 ARC settings",
+        include_str!("../../presets/claw.toml"),
+    ),
+    (
+        "invertedpendulum",
+        "InvertedPendulum-v5, 10k steps",
+        include_str!("../../presets/invertedpendulum.toml"),
+    ),
+    (
+        "safety-pointgoal1",
+        "SafetyPointGoal1-v0-loop (ego obs, action repeat 5), 50k steps, safeARC H 8, 8 iterations",
+        include_str!("../../presets/safety-pointgoal1.toml"),
+    ),
+    (
+        "safety-pointgoal1-ppo-lag",
+        "PPO-Lagrangian (OmniSafe defaults) on SafetyPointGoal1-v0-loop, 200k steps (1M env steps), cost limit 1.9 = safeLOOP's asymptotic cost (appendix C.4)",
+        include_str!("../../presets/safety-pointgoal1-ppo-lag.toml"),
+    ),
+    (
+        "safety-pointgoal1-ppo-lag-25",
+        "As safety-pointgoal1-ppo-lag with Safety-Gymnasium's benchmark cost limit 25",
+        include_str!("../../presets/safety-pointgoal1-ppo-lag-25.toml"),
+    ),
+    (
+        "safety-drift",
+        "Drift-v0-loop (the RC car, 6-D state observation, cost outside the circle's band), 30k steps, safeARC H 8, 8 iterations",
+        include_str!("../../presets/safety-drift.toml"),
+    ),
+    (
+        "safety-cargoal1",
+        "SafetyCarGoal1-v0-loop (ego obs, action repeat 5), 50k steps, safeARC H 8, 8 iterations",
+        include_str!("../../presets/safety-cargoal1.toml"),
+    ),
+];

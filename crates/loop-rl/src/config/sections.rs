@@ -1,0 +1,685 @@
+//! The config's sections: one typed struct per `[section]`, with the spec's defaults, and the
+//! enums of their string choices.
+
+use serde::{Deserialize, Serialize};
+
+use super::Algo;
+
+/// The run's schedule.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RunConfig {
+    /// Algorithm: `loop-sac` (Algorithm 1: ARC acts, SAC learns the value), `sac`, `sac-evalloop`
+    /// (SAC trains alone, ARC only evaluates), `pets` (CEM over H model rewards, no value),
+    /// `safeloop` (LOOP-SAC with safeARC), `ppo-lag` (PPO-Lagrangian, on-policy), `random` (a
+    /// uniform-random policy through the same loop and evaluation); offline, from
+    /// `offline.dataset`: `crr`, `plas`, `loop-crr`, `loop-plas`.
+    pub algo: Algo,
+    /// Name of this variant in `loop-rl report` (empty: the algorithm's name), e.g. `loop-cem`
+    /// for LOOP-SAC with `planner.kind = "cem"`.
+    pub label: String,
+    /// Master seed; every random stream (env, buffer, planner, init) is derived from it.
+    pub seed: u64,
+    /// Environment steps to train for (after action repeat).
+    pub steps: usize,
+    /// Evaluate every this many environment steps (and at the end).
+    pub eval_every: usize,
+    /// Deterministic evaluation episodes per evaluation, on a separate environment instance.
+    pub eval_episodes: usize,
+    /// Save a checkpoint every this many environment steps (and at the end).
+    pub checkpoint_every: usize,
+    /// CPU threads for the numerical kernels.
+    pub threads: usize,
+    /// Seconds between plain progress lines when the output is not a terminal.
+    pub log_every_s: f64,
+    /// Also save the agent without its replay buffer at every evaluation, under
+    /// `policies/step-<N>/`: the policies `loop-rl dataset make` picks its behaviour policies from.
+    pub policy_snapshots: bool,
+}
+
+impl Default for RunConfig {
+    fn default() -> Self {
+        Self {
+            algo: Algo::Random,
+            label: String::new(),
+            seed: 0,
+            steps: 10_000,
+            eval_every: 1_000,
+            eval_episodes: 5,
+            checkpoint_every: 5_000,
+            threads: 2,
+            log_every_s: 10.0,
+            policy_snapshots: false,
+        }
+    }
+}
+
+/// The task.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EnvConfig {
+    /// Registry id with version (`loop-rl env list`).
+    pub id: String,
+    /// Repeat each action this many times, summing reward and cost (1: none; 5 on safety tasks).
+    pub action_repeat: usize,
+}
+
+impl Default for EnvConfig {
+    fn default() -> Self {
+        Self {
+            id: "Pendulum-v1".into(),
+            action_repeat: 1,
+        }
+    }
+}
+
+/// SAC (spec §2.2, appendix C.2).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SacConfig {
+    /// Hidden widths of the actor MLP (ReLU).
+    pub actor_hidden: Vec<usize>,
+    /// Hidden widths of each critic MLP (ReLU).
+    pub critic_hidden: Vec<usize>,
+    /// Adam learning rate of the actor (appendix: 3e-4; the reference code used 1e-3).
+    pub actor_lr: f64,
+    /// Adam learning rate of the critics.
+    pub critic_lr: f64,
+    /// Adam learning rate of log α.
+    pub alpha_lr: f64,
+    /// Minibatch size.
+    pub batch_size: usize,
+    /// Replay buffer capacity.
+    pub buffer_size: usize,
+    /// γ, the discount.
+    pub gamma: f64,
+    /// τ, the polyak factor of the target critics.
+    pub tau: f64,
+    /// Initial log α.
+    pub init_log_alpha: f64,
+    /// Learn α towards the target entropy (false: α fixed at exp(init_log_alpha)).
+    pub learn_alpha: bool,
+    /// Target entropy = −scale · |A|.
+    pub target_entropy_scale: f64,
+    /// Uniform-random actions for the first this many steps.
+    pub start_steps: usize,
+    /// Gradient steps per environment step.
+    pub updates_per_step: f64,
+}
+
+impl Default for SacConfig {
+    fn default() -> Self {
+        Self {
+            actor_hidden: vec![256, 256],
+            critic_hidden: vec![256, 256],
+            actor_lr: 3e-4,
+            critic_lr: 3e-4,
+            alpha_lr: 3e-4,
+            batch_size: 256,
+            buffer_size: 1_000_000,
+            gamma: 0.99,
+            tau: 0.005,
+            init_log_alpha: 0.0,
+            learn_alpha: true,
+            target_entropy_scale: 1.0,
+            start_steps: 1_000,
+            updates_per_step: 1.0,
+        }
+    }
+}
+
+/// Offline training (spec §2.6): the fixed dataset. `run.steps` counts gradient steps and
+/// `run.eval_every` gradient steps between evaluations.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct OfflineConfig {
+    /// The dataset (D4RL .hdf5, Minari directory, .npz; `loop-rl dataset make` writes them).
+    pub dataset: String,
+    /// Next observation of a transition: `auto` (the file's next_observations when present) or
+    /// `shifted` (observations[i + 1], D4RL's qlearning_dataset bit for bit).
+    pub next_obs: NextObs,
+    /// LOOP offline (`loop-crr`, `loop-plas`): a model directory written by `loop-rl model fit`
+    /// to plan with. Empty: the run fits the ensemble on the dataset before its first gradient
+    /// step (Algorithm 2; the `model` section, to convergence by its early stopping).
+    pub model: String,
+}
+
+impl Default for OfflineConfig {
+    fn default() -> Self {
+        Self {
+            dataset: String::new(),
+            next_obs: NextObs::Auto,
+            model: String::new(),
+        }
+    }
+}
+
+/// PLAS (Zhou et al. 2020): a conditional VAE of the dataset's actions, a deterministic policy in
+/// its latent space, TD3-style twin critics. Defaults are the PLAS authors' (their `main.py` and
+/// `algos.py`: VAE 750×750 with latent 2·|A| trained 500k steps at lr 1e-4 with KL weight 0.5,
+/// actor and critics 400×300, actor lr 1e-4, critic lr 1e-3, batch 100, λ = 0.75 soft clipped
+/// double Q, latent actions in ±2, no perturbation).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlasConfig {
+    /// Hidden widths of the VAE's encoder and of its decoder (ReLU).
+    pub vae_hidden: Vec<usize>,
+    /// Latent dimension as a multiple of the action dimension.
+    pub latent_factor: usize,
+    pub vae_lr: f64,
+    /// Weight of the KL term of the VAE loss (reconstruction MSE + this × KL).
+    pub kl_weight: f64,
+    /// Gradient steps that train the VAE alone before the policy learns; counted in `run.steps`.
+    pub vae_steps: usize,
+    /// Hidden widths of the latent policy (ReLU; output max_latent_action·tanh).
+    pub actor_hidden: Vec<usize>,
+    /// Hidden widths of each twin critic (ReLU).
+    pub critic_hidden: Vec<usize>,
+    pub actor_lr: f64,
+    pub critic_lr: f64,
+    pub batch_size: usize,
+    pub gamma: f64,
+    pub tau: f64,
+    /// λ of the critic target λ·min(Q1', Q2') + (1 − λ)·max(Q1', Q2').
+    pub lambda: f64,
+    /// Bound of the latent actions.
+    pub max_latent_action: f64,
+    /// Φ of the perturbation layer (a residual Φ·tanh(·) on the decoded action); 0 turns it off.
+    pub perturbation: f64,
+    /// Hidden widths of the perturbation network on [s, decoded action] (ReLU).
+    pub perturbation_hidden: Vec<usize>,
+}
+
+impl Default for PlasConfig {
+    fn default() -> Self {
+        Self {
+            vae_hidden: vec![750, 750],
+            latent_factor: 2,
+            vae_lr: 1e-4,
+            kl_weight: 0.5,
+            vae_steps: 500_000,
+            actor_hidden: vec![400, 300],
+            critic_hidden: vec![400, 300],
+            actor_lr: 1e-4,
+            critic_lr: 1e-3,
+            batch_size: 100,
+            gamma: 0.99,
+            tau: 0.005,
+            lambda: 0.75,
+            max_latent_action: 2.0,
+            perturbation: 0.0,
+            perturbation_hidden: vec![400, 300],
+        }
+    }
+}
+
+/// Critic-regularised regression (Wang et al. 2020): a TD critic and an actor trained by
+/// advantage-weighted regression on the dataset's actions. Defaults follow d3rlpy's CRR
+/// (learning rates 3e-4, β 1, 4 action samples, weights capped at 20), with SAC's network sizes,
+/// batch and soft target updates.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CrrConfig {
+    /// Hidden widths of the actor MLP (ReLU, tanh-Gaussian head).
+    pub actor_hidden: Vec<usize>,
+    /// Hidden widths of each of the twin critics (ReLU).
+    pub critic_hidden: Vec<usize>,
+    pub actor_lr: f64,
+    pub critic_lr: f64,
+    pub batch_size: usize,
+    /// γ, the discount.
+    pub gamma: f64,
+    /// τ, the polyak factor of the target critics.
+    pub tau: f64,
+    /// `exp`: w = min(exp(A/β), max_weight); `binary`: w = 1[A > 0].
+    pub weight: CrrWeight,
+    /// β of the exponential weights.
+    pub beta: f64,
+    /// Cap of the exponential weights.
+    pub max_weight: f64,
+    /// m: policy samples whose mean Q is the baseline of the advantage A(s, a) = Q(s, a) − mean Q(s, a').
+    pub action_samples: usize,
+}
+
+impl Default for CrrConfig {
+    fn default() -> Self {
+        Self {
+            actor_hidden: vec![256, 256],
+            critic_hidden: vec![256, 256],
+            actor_lr: 3e-4,
+            critic_lr: 3e-4,
+            batch_size: 256,
+            gamma: 0.99,
+            tau: 0.005,
+            weight: CrrWeight::Exp,
+            beta: 1.0,
+            max_weight: 20.0,
+            action_samples: 4,
+        }
+    }
+}
+
+/// The probabilistic dynamics ensemble (spec §2.3, appendix Table 2).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ModelConfig {
+    /// Members trained (the reference code trains 7).
+    pub ensemble_size: usize,
+    /// Members kept for planning, by hold-out MSE (Table 2: K = 5).
+    pub elites: usize,
+    /// Hidden widths (SiLU).
+    pub hidden: Vec<usize>,
+    /// Adam learning rate.
+    pub lr: f64,
+    /// Minibatch size per member.
+    pub batch_size: usize,
+    /// L2 weight decay per layer (hidden layers, then the output layer).
+    pub weight_decay: Vec<f64>,
+    /// Regress the reward as an extra output (false: use the task's reward function).
+    pub learn_reward: bool,
+    /// Lower bound of the log-variance (double-softplus soft clamp).
+    pub logvar_min: f64,
+    /// Upper bound of the log-variance.
+    pub logvar_max: f64,
+    /// Learn the log-variance bounds instead of keeping them fixed.
+    pub learn_logvar_bounds: bool,
+    /// Share of the buffer held out to measure the model (a fresh draw at every training call).
+    pub holdout_ratio: f64,
+    /// Cap on the hold-out rows, so the cost of measuring stays bounded.
+    pub max_holdout: usize,
+    /// Stop when no member improved its hold-out MSE by more than `improvement` for this many epochs.
+    pub patience: usize,
+    /// Relative hold-out improvement that counts as progress for early stopping (0.01 = 1 %);
+    /// restore-best keeps any improvement.
+    pub improvement: f64,
+    /// Cap on epochs per training call (0: none, the default: the appendix trains "till
+    /// convergence" and the authors' code has no cap). A fit that a cap ends, not early
+    /// stopping, says so in the log.
+    pub max_epochs: usize,
+    /// Cap on minibatch updates per training call (0: none, the spec's schedule). With a cap the
+    /// cost of a refit stops growing with the buffer: the last epoch may be cut short, and the
+    /// hold-out is measured and early stopping applied at that point as at an epoch's end.
+    /// A departure from the spec (whole buffer until early stopping), for long online runs.
+    pub max_updates: usize,
+    /// Restore each member's best hold-out weights after training (false: the reference code).
+    pub restore_best: bool,
+    /// K_m: retrain the ensemble every this many environment steps.
+    pub train_every: usize,
+}
+
+impl Default for ModelConfig {
+    fn default() -> Self {
+        Self {
+            ensemble_size: 7,
+            elites: 5,
+            hidden: vec![200, 200, 200, 200],
+            lr: 1e-3,
+            batch_size: 256,
+            weight_decay: vec![2.5e-5, 5e-5, 7.5e-5, 7.5e-5, 1e-4],
+            learn_reward: true,
+            logvar_min: -10.0,
+            logvar_max: 0.5,
+            learn_logvar_bounds: false,
+            holdout_ratio: 0.2,
+            max_holdout: 5_000,
+            patience: 5,
+            improvement: 0.01,
+            max_epochs: 0,
+            max_updates: 0,
+            restore_best: true,
+            train_every: 250,
+        }
+    }
+}
+
+/// Which trajectory optimiser plans.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PlannerKind {
+    /// Actor Regularized Control (Algorithm 3).
+    Arc,
+    /// Cross-entropy method (top-k elites, no actor).
+    Cem,
+    /// Model predictive path integral (Gaussian prior, no actor).
+    Mppi,
+}
+
+/// Which critic value ends an imagined trajectory.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TerminalQ {
+    /// The first critic (the reference code).
+    Q1,
+    /// The minimum of the twin critics.
+    Min,
+    /// The mean of the twin critics.
+    Mean,
+}
+
+/// How the last slot of the shifted warm start is filled.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ShiftFill {
+    /// Repeat the last action (the reference code).
+    Repeat,
+    /// Zero (mbrl-lib).
+    Zero,
+}
+
+/// Where ARC's actor noise σ (`planner.actor_noise_std`) enters the actor candidates.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ActorNoise {
+    /// The actor is rolled through the model noise-free and N(0, σ²) is added to the whole
+    /// action sequence afterwards (the authors' offline ARC, for which Table 4's σ was tuned).
+    Sequence,
+    /// Each step's actor action is perturbed before it is rolled through the model, so later
+    /// actions react to the perturbed states.
+    Rollout,
+}
+
+/// Which action ARC executes during training.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TrainAction {
+    /// Draw one candidate with probability w and execute its first action (the reference code).
+    Sample,
+    /// The first action of the weighted mean μ.
+    Mean,
+}
+
+/// How ARC's ⌊β·N⌋ actor candidates are drawn.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ActorCandidates {
+    /// Every one from the deterministic actor (spec §2.4 step 2; the authors' ARC).
+    Deterministic,
+    /// The first from the deterministic actor, the others each from its own rollout of the
+    /// stochastic actor (the authors' safeARC, whose 4 stochastic rows were one broadcast sample;
+    /// here each is drawn independently).
+    OneDeterministic,
+}
+
+/// The pessimism statistic that `planner.beta_pess` multiplies (offline ARC).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Pessimism {
+    /// The variance across members of the per-member mean return (Algorithm 3 line 25, spec
+    /// §2.4 step 5): score = mean − β_pess · Var_k(mean_p R).
+    #[default]
+    MemberVariance,
+    /// The standard deviation over the particles of each member (the authors' code, on which
+    /// Table 4's β_pess were tuned), averaged over members: score = mean_k(mean_p R − β_pess ·
+    /// std_p R). The authors' code kept only the last member's term; this averages all.
+    ParticleStd,
+}
+
+impl Pessimism {
+    /// The config spelling (`member-variance`, `particle-std`).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Pessimism::MemberVariance => "member-variance",
+            Pessimism::ParticleStd => "particle-std",
+        }
+    }
+}
+
+impl std::str::FromStr for Pessimism {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        [Pessimism::MemberVariance, Pessimism::ParticleStd]
+            .into_iter()
+            .find(|p| p.as_str() == s)
+            .ok_or_else(|| {
+                format!("`{s}` is not a pessimism statistic: use member-variance or particle-std")
+            })
+    }
+}
+
+/// The planner (spec §2.4, appendix Table 3).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlannerConfig {
+    /// `arc`, `cem` or `mppi`.
+    pub kind: PlannerKind,
+    /// H, the planning horizon. 0: no planning, the actor itself acts (appendix B.3's special
+    /// case: stochastic in training, its mean in evaluation; ARC with an actor only).
+    pub horizon: usize,
+    /// N, Gaussian candidates per iteration.
+    pub population: usize,
+    /// P, particles per candidate.
+    pub particles: usize,
+    /// Iterations of importance sampling per environment step.
+    pub iterations: usize,
+    /// β in Algorithm 3: ⌊β·N⌋ candidates are drawn from the actor.
+    pub actor_fraction: f64,
+    /// false (spec §2.4 step 3, the authors' code): N Gaussian candidates plus the ⌊β·N⌋ actor
+    /// ones. true: N candidates in all, ⌊β·N⌋ of them from the actor (the mixture prior
+    /// β·π + (1−β)·N(μ, σ) taken literally). Either way β = 1, the pure actor prior (D.5.3,
+    /// offline ARC), leaves only the N actor candidates.
+    pub population_includes_actor: bool,
+    /// η, the temperature of the weights exp((R − max R)/η).
+    pub temperature: f64,
+    /// α: weight of the previous iterate's variance.
+    pub momentum: f64,
+    /// Weight of the previous iterate's mean (0: the reference code).
+    pub mean_momentum: f64,
+    /// The terminal value: `q1`, `min` or `mean`.
+    pub terminal_q: TerminalQ,
+    /// Discount the imagined rewards with γ (false: the reference code).
+    pub discount: bool,
+    /// Warm-start fill of the last slot: `repeat` or `zero`.
+    pub shift_fill: ShiftFill,
+    /// Action executed in training: `sample` or `mean`.
+    pub train_action: TrainAction,
+    /// β_pess: subtract this times the variance across members of the per-member mean return.
+    pub beta_pess: f64,
+    /// Compute only the elite members.
+    pub elites_only: bool,
+    /// CEM: candidates kept as elites per iteration (20: the authors' config for CEM and
+    /// PETS-restricted, `mpc_config.CEM.num_elites`).
+    pub cem_elites: usize,
+    /// σ of the Gaussian noise added to actor candidates (offline ARC).
+    pub actor_noise_std: f64,
+    /// Where that noise enters: `sequence` (the authors' code) or `rollout`.
+    pub actor_noise: ActorNoise,
+    /// How the actor candidates are drawn: `deterministic` (default) or `one-deterministic`
+    /// (the authors' safeARC: one deterministic, the rest from the stochastic actor).
+    pub actor_candidates: ActorCandidates,
+    /// The statistic β_pess multiplies: `member-variance` (the appendix, default) or
+    /// `particle-std` (the authors' code).
+    pub pessimism: Pessimism,
+    /// β of the authors' offline action smoothing (0: off, the default): each candidate's
+    /// action t becomes (1 − β)·a_t + β·(the previous step's plan at slot min(t, H − 2)), from
+    /// the second step of an episode on, with H ≥ 2.
+    pub action_smoothing: f64,
+}
+
+impl Default for PlannerConfig {
+    fn default() -> Self {
+        Self {
+            kind: PlannerKind::Arc,
+            horizon: 3,
+            population: 100,
+            particles: 4,
+            iterations: 5,
+            actor_fraction: 0.05,
+            population_includes_actor: false,
+            temperature: 1.0,
+            momentum: 0.1,
+            mean_momentum: 0.0,
+            terminal_q: TerminalQ::Q1,
+            discount: true,
+            shift_fill: ShiftFill::Repeat,
+            train_action: TrainAction::Sample,
+            beta_pess: 0.0,
+            elites_only: true,
+            cem_elites: 20,
+            actor_noise_std: 0.0,
+            actor_noise: ActorNoise::Sequence,
+            actor_candidates: ActorCandidates::Deterministic,
+            pessimism: Pessimism::MemberVariance,
+            action_smoothing: 0.0,
+        }
+    }
+}
+
+/// safeARC (spec §2.7, Algorithm 4).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SafeConfig {
+    /// d0: threshold on the worst-case H-step cost of a candidate.
+    pub cost_threshold: f64,
+    /// m: fewer safe candidates than this and ARC minimises cost instead.
+    pub min_safe: usize,
+    /// Scale of the task's cost on predicted observations (Safety Gym: the hazards' penetration
+    /// depth; Drift: the environment's 0/1 cost).
+    pub cost_scale: f64,
+    /// Discount the H-step cost by γ^{t−1} as Algorithm 4 (appendix B.3) writes it; false sums
+    /// it plainly, as the authors' code does.
+    pub discount_cost: bool,
+    /// Count the cost of the current state s_1 too: C = Σ_{t=1}^{H} γ^{t−1} ĉ(s_t), as
+    /// Algorithm 4 and the authors' code do (default). false: only the H − 1 predicted states,
+    /// Σ_{t=1}^{H−1} γ^{t−1} c(s_{t+1}) (the rule before; it differs when the robot already
+    /// stands in a hazard).
+    pub cost_includes_current_state: bool,
+    /// The action safeARC executes in training: `mean`, the first action of μ_T (Algorithm 4
+    /// outputs μ_T and the authors' safeARC returns it; default), or `sample` (ARC's rule: a
+    /// candidate drawn by weight).
+    pub train_action: TrainAction,
+    /// The authors' adaptive iterations: after iteration 5 (and every 6th after it) the variance
+    /// restarts at 1.5^k × its initial value, and from iteration 6 on safeARC stops as soon as at
+    /// least `min_safe` candidates are safe; `planner.iterations` stays the cap. false (default):
+    /// `planner.iterations` every step, as Algorithm 4 and appendix C.4 (8 iterations) say.
+    pub adaptive_iterations: bool,
+}
+
+impl Default for SafeConfig {
+    fn default() -> Self {
+        Self {
+            cost_threshold: 0.2,
+            min_safe: 10,
+            cost_scale: 10.0,
+            discount_cost: true,
+            cost_includes_current_state: true,
+            train_action: TrainAction::Mean,
+            adaptive_iterations: false,
+        }
+    }
+}
+
+/// PPO-Lagrangian, the on-policy constrained baseline (`--algo ppo-lag`). Defaults are
+/// OmniSafe's `PPOLag` (configs/on-policy/PPOLag.yaml): actor and critics [64, 64] tanh,
+/// 2048 steps per epoch, 40 passes of minibatch 64 with a KL early stop at 0.02, cost limit 25
+/// per episode.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PpoLagConfig {
+    /// Hidden widths of the actor mean and of both critics (tanh).
+    pub hidden: Vec<usize>,
+    /// Adam learning rate of the actor (mean and log-std).
+    pub actor_lr: f64,
+    /// Adam learning rate of the reward and cost critics.
+    pub critic_lr: f64,
+    /// The actor's learning rate falls linearly to 0 over the run's epochs.
+    pub lr_decay: bool,
+    /// Environment steps collected per update.
+    pub steps_per_epoch: usize,
+    /// Passes over the epoch's data per update (fewer when the KL stop fires).
+    pub update_iters: usize,
+    /// Minibatch size of the passes.
+    pub batch_size: usize,
+    /// ε of the clipped surrogate.
+    pub clip: f64,
+    /// Stop an update's passes once the mean KL(old ‖ new) exceeds this (0: never).
+    pub target_kl: f64,
+    /// Gradient-norm clip of each network's step.
+    pub max_grad_norm: f64,
+    /// Coefficient of the critics' summed squared parameters in their loss.
+    pub critic_l2: f64,
+    /// γ and GAE λ of the reward.
+    pub gamma: f64,
+    pub gae_lambda: f64,
+    /// γ and GAE λ of the cost.
+    pub cost_gamma: f64,
+    pub cost_gae_lambda: f64,
+    /// Standardise reward advantages and centre cost advantages per epoch.
+    pub standardize_advantages: bool,
+    /// Initial log-std of the Gaussian policy.
+    pub init_log_std: f64,
+    /// Entropy bonus of the actor loss.
+    pub entropy_coef: f64,
+    /// Normalise observations by their running mean and std.
+    pub obs_normalize: bool,
+    /// d: the episode cost the Lagrange multiplier enforces.
+    pub cost_limit: f64,
+    /// Initial Lagrange multiplier λ.
+    pub lambda_init: f64,
+    /// Adam learning rate of λ.
+    pub lambda_lr: f64,
+}
+
+impl Default for PpoLagConfig {
+    fn default() -> Self {
+        Self {
+            hidden: vec![64, 64],
+            actor_lr: 3e-4,
+            critic_lr: 3e-4,
+            lr_decay: true,
+            steps_per_epoch: 2048,
+            update_iters: 40,
+            batch_size: 64,
+            clip: 0.2,
+            target_kl: 0.02,
+            max_grad_norm: 40.0,
+            critic_l2: 0.001,
+            gamma: 0.99,
+            gae_lambda: 0.95,
+            cost_gamma: 0.99,
+            cost_gae_lambda: 0.95,
+            standardize_advantages: true,
+            init_log_std: 0.0,
+            entropy_coef: 0.0,
+            obs_normalize: true,
+            cost_limit: 25.0,
+            lambda_init: 0.001,
+            lambda_lr: 0.035,
+        }
+    }
+}
+
+/// CRR's weight of an advantage A.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum CrrWeight {
+    /// min(exp(A/β), max_weight).
+    Exp,
+    /// 1[A > 0].
+    Binary,
+}
+
+/// Which next observation a Q-learning transition of a dataset takes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum NextObs {
+    /// The file's `next_observations` when it has them, else `observations[i + 1]`. The two
+    /// agree everywhere except at terminal rows, where `observations[i + 1]` is already the next
+    /// episode's first observation (a transition no dynamics model should learn).
+    #[default]
+    Auto,
+    /// Always `observations[i + 1]`: D4RL's `qlearning_dataset` bit for bit.
+    Shifted,
+}
+
+impl std::str::FromStr for NextObs {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "auto" => Ok(Self::Auto),
+            "shifted" => Ok(Self::Shifted),
+            other => Err(format!(
+                "unknown next-observation source `{other}`: use `auto` (the file's next_observations when present) or `shifted` (observations[i + 1], as D4RL's qlearning_dataset)"
+            )),
+        }
+    }
+}
