@@ -902,7 +902,7 @@ fn cmd_eval(args: EvalArgs) -> anyhow::Result<()> {
     let mut offline = None;
     let result = if is_offline(&config) {
         let mut agent = agents::build_offline(&config, env.as_ref())?;
-        agent.load(&checkpoint)?;
+        agent.load(&checkpoint, false)?;
         let result = evaluate(env.as_mut(), episodes, seed, |o, new, a| {
             agent.act_eval(o, new, a)
         })?;

@@ -6,7 +6,7 @@ mod common;
 
 use common::{full_and_resumed, train_to_end};
 use loop_envs::BoxSpace;
-use loop_rl::agents::{Agent, PpoLagAgent};
+use loop_rl::agents::{Learner, OnlineLearner, PpoLagAgent};
 use loop_rl::buffer::Transition;
 use loop_rl::config::PpoLagConfig;
 use loop_rl::{ConfigBuilder, Seeds};

@@ -790,36 +790,44 @@ fn errors_say_what_is_wrong_in_one_line() {
 
 /// Wraps an offline learner and fails its `at`-th update, as a diverging loss does.
 struct DivergeAt {
-    inner: Box<dyn loop_rl::agents::OfflineAgent>,
+    inner: Box<dyn loop_rl::agents::OfflineLearner>,
     updates: usize,
     at: usize,
 }
 
-impl loop_rl::agents::OfflineAgent for DivergeAt {
+impl loop_rl::agents::Learner for DivergeAt {
     fn metric_columns(&self) -> Vec<&'static str> {
         self.inner.metric_columns()
     }
+
+    fn act_eval(&mut self, obs: &[f64], new: bool, action: &mut [f32]) -> loop_rl::Result<()> {
+        self.inner.act_eval(obs, new, action)
+    }
+
+    fn take_metrics(&mut self) -> loop_rl::report::Row {
+        self.inner.take_metrics()
+    }
+
+    fn save(&self, dir: &Path, with_buffer: bool) -> loop_rl::Result<()> {
+        self.inner.save(dir, with_buffer)
+    }
+
+    fn load(&mut self, dir: &Path, with_buffer: bool) -> loop_rl::Result<()> {
+        self.inner.load(dir, with_buffer)
+    }
+}
+
+impl loop_rl::agents::OfflineLearner for DivergeAt {
     fn check_data(&self, data: &loop_rl::buffer::TransitionData) -> loop_rl::Result<()> {
         self.inner.check_data(data)
     }
+
     fn update(&mut self, data: &loop_rl::buffer::TransitionData) -> loop_rl::Result<()> {
         self.updates += 1;
         if self.updates == self.at {
             return Err(loop_rl::Error::Input("the test critic loss is NaN".into()));
         }
         self.inner.update(data)
-    }
-    fn act_eval(&mut self, obs: &[f64], new: bool, action: &mut [f32]) -> loop_rl::Result<()> {
-        self.inner.act_eval(obs, new, action)
-    }
-    fn take_metrics(&mut self) -> loop_rl::report::Row {
-        self.inner.take_metrics()
-    }
-    fn save(&self, dir: &Path) -> loop_rl::Result<()> {
-        self.inner.save(dir)
-    }
-    fn load(&mut self, dir: &Path) -> loop_rl::Result<()> {
-        self.inner.load(dir)
     }
 }
 

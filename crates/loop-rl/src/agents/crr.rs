@@ -14,7 +14,7 @@ use loop_nn::{Adam, AdamConfig, Device, InferenceWorkspace, Params, TanhGaussian
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 
-use super::{OfflineAgent, finite_loss};
+use super::{Learner, OfflineLearner, PlanningPrior, finite_loss};
 use crate::buffer::Batch;
 use crate::buffer::TransitionData;
 use crate::config::{CrrConfig, CrrWeight, TerminalQ};
@@ -170,7 +170,7 @@ impl CrrAgent {
     }
 }
 
-impl OfflineAgent for CrrAgent {
+impl Learner for CrrAgent {
     fn metric_columns(&self) -> Vec<&'static str> {
         vec![
             "q_loss",
@@ -183,6 +183,57 @@ impl OfflineAgent for CrrAgent {
         ]
     }
 
+    fn act_eval(&mut self, obs: &[f64], _new_episode: bool, action: &mut [f32]) -> Result<()> {
+        for (d, s) in self.obs32.iter_mut().zip(obs) {
+            *d = *s as f32;
+        }
+        self.actor
+            .net()
+            .infer(&self.obs32, 1, &mut self.actor_out, &mut self.ws)?;
+        for (j, a) in action.iter_mut().enumerate() {
+            let (lo, hi) = (self.low[j], self.high[j]);
+            *a = 0.5 * (hi - lo) * self.actor_out[j].tanh() + 0.5 * (hi + lo);
+        }
+        Ok(())
+    }
+
+    fn take_metrics(&mut self) -> Row {
+        let s = std::mem::take(&mut self.state.stats);
+        let mut row = Row::new();
+        row.set("updates", self.state.updates as f64);
+        if s.n > 0 {
+            let n = s.n as f64;
+            row.set("q_loss", s.q_loss / n)
+                .set("pi_loss", s.pi_loss / n)
+                .set("q_mean", s.q_mean / n)
+                .set("advantage_mean", s.advantage / n)
+                .set("weight_mean", s.weight / n)
+                .set("advantage_positive", s.positive / n);
+        }
+        row
+    }
+
+    fn save(&self, dir: &Path, _with_buffer: bool) -> Result<()> {
+        self.params().save(dir.join("crr.safetensors"))?;
+        self.actor_opt
+            .save(dir.join("crr_actor_adam.safetensors"))?;
+        self.critic_opt
+            .save(dir.join("crr_critic_adam.safetensors"))?;
+        write_json(&dir.join("crr_state.json"), &self.state)
+    }
+
+    fn load(&mut self, dir: &Path, _with_buffer: bool) -> Result<()> {
+        self.params().load(dir.join("crr.safetensors"))?;
+        self.actor_opt
+            .load(dir.join("crr_actor_adam.safetensors"))?;
+        self.critic_opt
+            .load(dir.join("crr_critic_adam.safetensors"))?;
+        self.state = read_json(&dir.join("crr_state.json"))?;
+        Ok(())
+    }
+}
+
+impl OfflineLearner for CrrAgent {
     fn check_data(&self, data: &TransitionData) -> Result<()> {
         check_dataset(data, self.obs_dim, &self.low, &self.high)
     }
@@ -247,7 +298,9 @@ impl OfflineAgent for CrrAgent {
         self.state.updates += 1;
         Ok(())
     }
+}
 
+impl PlanningPrior for CrrAgent {
     fn policy_batch(&mut self, obs: &[f32], rows: usize, out: &mut [f32]) -> Result<()> {
         DeterministicActor {
             net: &self.actor,
@@ -271,55 +324,6 @@ impl OfflineAgent for CrrAgent {
             ws: &mut self.plan_critic_ws,
         }
         .q(obs, actions, rows, which, out)
-    }
-
-    fn act_eval(&mut self, obs: &[f64], _new_episode: bool, action: &mut [f32]) -> Result<()> {
-        for (d, s) in self.obs32.iter_mut().zip(obs) {
-            *d = *s as f32;
-        }
-        self.actor
-            .net()
-            .infer(&self.obs32, 1, &mut self.actor_out, &mut self.ws)?;
-        for (j, a) in action.iter_mut().enumerate() {
-            let (lo, hi) = (self.low[j], self.high[j]);
-            *a = 0.5 * (hi - lo) * self.actor_out[j].tanh() + 0.5 * (hi + lo);
-        }
-        Ok(())
-    }
-
-    fn take_metrics(&mut self) -> Row {
-        let s = std::mem::take(&mut self.state.stats);
-        let mut row = Row::new();
-        row.set("updates", self.state.updates as f64);
-        if s.n > 0 {
-            let n = s.n as f64;
-            row.set("q_loss", s.q_loss / n)
-                .set("pi_loss", s.pi_loss / n)
-                .set("q_mean", s.q_mean / n)
-                .set("advantage_mean", s.advantage / n)
-                .set("weight_mean", s.weight / n)
-                .set("advantage_positive", s.positive / n);
-        }
-        row
-    }
-
-    fn save(&self, dir: &Path) -> Result<()> {
-        self.params().save(dir.join("crr.safetensors"))?;
-        self.actor_opt
-            .save(dir.join("crr_actor_adam.safetensors"))?;
-        self.critic_opt
-            .save(dir.join("crr_critic_adam.safetensors"))?;
-        write_json(&dir.join("crr_state.json"), &self.state)
-    }
-
-    fn load(&mut self, dir: &Path) -> Result<()> {
-        self.params().load(dir.join("crr.safetensors"))?;
-        self.actor_opt
-            .load(dir.join("crr_actor_adam.safetensors"))?;
-        self.critic_opt
-            .load(dir.join("crr_critic_adam.safetensors"))?;
-        self.state = read_json(&dir.join("crr_state.json"))?;
-        Ok(())
     }
 }
 

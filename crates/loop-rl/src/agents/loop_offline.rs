@@ -16,7 +16,7 @@ use loop_envs::TaskFns;
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 
-use super::OfflineAgent;
+use super::{Learner, OfflineBase, OfflineLearner};
 use crate::buffer::TransitionData;
 use crate::config::{Config, PlannerConfig, TerminalQ};
 use crate::error::{Error, Result};
@@ -27,7 +27,7 @@ use crate::report::Row;
 use crate::seeding::Seeds;
 
 /// The base learner as the planner's actor and terminal value: both borrow it for one call.
-struct Base<'a>(RefCell<&'a mut dyn OfflineAgent>);
+struct Base<'a>(RefCell<&'a mut dyn OfflineBase>);
 
 impl Actor for &Base<'_> {
     fn act(&mut self, obs: &[f32], rows: usize, out: &mut [f32]) -> Result<()> {
@@ -70,7 +70,7 @@ struct LoopOfflineState {
 
 /// LOOP-CRR or LOOP-PLAS: a base offline learner, the ensemble and the ARC-offline planner.
 pub struct LoopOfflineAgent {
-    base: Box<dyn OfflineAgent>,
+    base: Box<dyn OfflineBase>,
     model: DynamicsModel,
     model_ws: PredictWorkspace,
     /// `offline.model`: a fitted model directory to use instead of fitting.
@@ -94,7 +94,7 @@ impl LoopOfflineAgent {
     #[allow(clippy::too_many_arguments)]
     pub fn new(
         config: &Config,
-        base: Box<dyn OfflineAgent>,
+        base: Box<dyn OfflineBase>,
         gamma: f64,
         obs_dim: usize,
         low: &[f32],
@@ -189,7 +189,7 @@ impl LoopOfflineAgent {
     }
 }
 
-impl OfflineAgent for LoopOfflineAgent {
+impl Learner for LoopOfflineAgent {
     fn metric_columns(&self) -> Vec<&'static str> {
         let mut c = self.base.metric_columns();
         c.extend([
@@ -201,54 +201,6 @@ impl OfflineAgent for LoopOfflineAgent {
             "actor_divergence",
         ]);
         c
-    }
-
-    fn check_data(&self, data: &TransitionData) -> Result<()> {
-        self.base.check_data(data)
-    }
-
-    fn pretrain_steps(&self) -> usize {
-        self.base.pretrain_steps()
-    }
-
-    fn prepare(&mut self, data: &TransitionData) -> Result<Option<String>> {
-        let base = self.base.prepare(data)?;
-        if self.state.fitted {
-            return Ok(base);
-        }
-        let line = if self.model_dir.is_empty() {
-            let t = Instant::now();
-            let report = self.model.fit(&data.transitions(), &mut self.model_rng)?;
-            self.state.holdout_mse = Some(report.elite_holdout_mse());
-            self.state.epochs = Some(report.epochs);
-            format!(
-                "ensemble fitted on {} transitions: {} epochs in {:.0} s, elite hold-out MSE {:.5}",
-                data.len(),
-                report.epochs,
-                t.elapsed().as_secs_f64(),
-                report.elite_holdout_mse()
-            )
-        } else {
-            let dir = Path::new(&self.model_dir);
-            let (o, a) = (self.model.obs_dim(), self.model.act_dim());
-            self.model = DynamicsModel::load_for(dir, o, a).map_err(|e| match e {
-                e @ Error::ModelDims { .. } => Error::Input(format!(
-                    "offline.model {e}; fit one on this dataset with `loop-rl model fit --data DATASET --out DIR`"
-                )),
-                other => other,
-            })?;
-            format!("ensemble loaded from {}", dir.display())
-        };
-        self.state.fitted = true;
-        self.fit_planner_to_model()?;
-        Ok(Some(match base {
-            Some(b) => format!("{b}; {line}"),
-            None => line,
-        }))
-    }
-
-    fn update(&mut self, data: &TransitionData) -> Result<()> {
-        self.base.update(data)
     }
 
     fn act_eval(&mut self, obs: &[f64], new_episode: bool, action: &mut [f32]) -> Result<()> {
@@ -298,8 +250,12 @@ impl OfflineAgent for LoopOfflineAgent {
         self.base.act_eval(obs, new_episode, action)
     }
 
-    fn take_metrics(&mut self) -> Row {
+    fn end_evaluation(&mut self) {
+        self.base.end_evaluation();
         self.eval_rng = self.eval_rng_start.clone();
+    }
+
+    fn take_metrics(&mut self) -> Row {
         let s = std::mem::take(&mut self.state.stats);
         let mut row = self.base.take_metrics();
         if let Some(m) = self.state.holdout_mse {
@@ -318,14 +274,14 @@ impl OfflineAgent for LoopOfflineAgent {
         row
     }
 
-    fn save(&self, dir: &Path) -> Result<()> {
-        self.base.save(dir)?;
+    fn save(&self, dir: &Path, with_buffer: bool) -> Result<()> {
+        self.base.save(dir, with_buffer)?;
         self.model.save(&dir.join("model"))?;
         write_json(&dir.join("loop_offline_state.json"), &self.state)
     }
 
-    fn load(&mut self, dir: &Path) -> Result<()> {
-        self.base.load(dir)?;
+    fn load(&mut self, dir: &Path, with_buffer: bool) -> Result<()> {
+        self.base.load(dir, with_buffer)?;
         self.model = DynamicsModel::load_for(
             &dir.join("model"),
             self.model.obs_dim(),
@@ -333,5 +289,55 @@ impl OfflineAgent for LoopOfflineAgent {
         )?;
         self.state = read_json(&dir.join("loop_offline_state.json"))?;
         self.fit_planner_to_model()
+    }
+}
+
+impl OfflineLearner for LoopOfflineAgent {
+    fn check_data(&self, data: &TransitionData) -> Result<()> {
+        self.base.check_data(data)
+    }
+
+    fn pretrain_steps(&self) -> usize {
+        self.base.pretrain_steps()
+    }
+
+    fn prepare(&mut self, data: &TransitionData) -> Result<Option<String>> {
+        let base = self.base.prepare(data)?;
+        if self.state.fitted {
+            return Ok(base);
+        }
+        let line = if self.model_dir.is_empty() {
+            let t = Instant::now();
+            let report = self.model.fit(&data.transitions(), &mut self.model_rng)?;
+            self.state.holdout_mse = Some(report.elite_holdout_mse());
+            self.state.epochs = Some(report.epochs);
+            format!(
+                "ensemble fitted on {} transitions: {} epochs in {:.0} s, elite hold-out MSE {:.5}",
+                data.len(),
+                report.epochs,
+                t.elapsed().as_secs_f64(),
+                report.elite_holdout_mse()
+            )
+        } else {
+            let dir = Path::new(&self.model_dir);
+            let (o, a) = (self.model.obs_dim(), self.model.act_dim());
+            self.model = DynamicsModel::load_for(dir, o, a).map_err(|e| match e {
+                e @ Error::ModelDims { .. } => Error::Input(format!(
+                    "offline.model {e}; fit one on this dataset with `loop-rl model fit --data DATASET --out DIR`"
+                )),
+                other => other,
+            })?;
+            format!("ensemble loaded from {}", dir.display())
+        };
+        self.state.fitted = true;
+        self.fit_planner_to_model()?;
+        Ok(Some(match base {
+            Some(b) => format!("{b}; {line}"),
+            None => line,
+        }))
+    }
+
+    fn update(&mut self, data: &TransitionData) -> Result<()> {
+        self.base.update(data)
     }
 }

@@ -23,8 +23,8 @@ use rand::Rng;
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 
-use super::Agent;
 use super::sac::SacAgent;
+use super::{Learner, OnlineLearner};
 use crate::buffer::Transition;
 use crate::buffer::Transitions;
 use crate::config::{Config, PlannerConfig, PlannerKind};
@@ -298,7 +298,7 @@ impl LoopSacAgent {
     }
 }
 
-impl Agent for LoopSacAgent {
+impl Learner for LoopSacAgent {
     fn metric_columns(&self) -> Vec<&'static str> {
         let mut c = if self.mode.learns_sac() {
             self.sac.metric_columns()
@@ -339,45 +339,6 @@ impl Agent for LoopSacAgent {
         }
     }
 
-    fn act(
-        &mut self,
-        obs: &[f64],
-        step: usize,
-        new_episode: bool,
-        action: &mut [f32],
-    ) -> Result<()> {
-        if new_episode {
-            self.planner.reset();
-        }
-        if self.mode == LoopMode::SacEvalLoop || !self.can_plan(step) {
-            // SAC's own rule: uniform before start_steps, then the stochastic actor.
-            return self.sac.act(obs, step, new_episode, action);
-        }
-        let t = Instant::now();
-        self.plan(obs, false, action)?;
-        let s = &mut self.state.stats;
-        s.plan_s += t.elapsed().as_secs_f64();
-        let stats = self.planner.stats();
-        s.planned += 1;
-        s.plan_best_return += stats.best_return;
-        s.plan_ess += stats.ess;
-        s.plan_cost += stats.planned_cost;
-        s.plan_safe += stats.safe_candidates as f64;
-        s.plan_fallbacks += stats.cost_fallback as usize;
-        s.plan_iterations += stats.iterations;
-        if self.mode.plans_for_sac() {
-            self.actor_mean()?;
-            let d2: f32 = self
-                .actor_action
-                .iter()
-                .zip(action.iter())
-                .map(|(a, b)| (a - b) * (a - b))
-                .sum();
-            self.state.stats.divergence += d2.sqrt() as f64;
-        }
-        Ok(())
-    }
-
     fn act_eval(&mut self, obs: &[f64], new_episode: bool, action: &mut [f32]) -> Result<()> {
         if self.state.fits == 0 {
             // Nothing to plan with yet: the actor (PETS: uniform, as in its warm-up, drawn from
@@ -409,35 +370,12 @@ impl Agent for LoopSacAgent {
         self.sac.act_eval(obs, new_episode, action)
     }
 
-    fn observe(&mut self, t: &Transition<'_>) -> Result<()> {
-        let start = Instant::now();
-        if self.mode.learns_sac() {
-            self.sac.observe(t)?;
-        } else {
-            self.sac.store(t);
-        }
-        let sac_s = start.elapsed().as_secs_f64();
-        self.state.steps_seen += 1;
-        let mut model_s = 0.0;
-        // The fit needs a non-empty hold-out and training split.
-        let min_rows = (1.0 / self.model.config().holdout_ratio).ceil() as usize + 1;
-        if self.state.steps_seen.is_multiple_of(self.train_every)
-            && self.sac.buffer().len() >= min_rows
-        {
-            let start = Instant::now();
-            self.fit_model()?;
-            model_s = start.elapsed().as_secs_f64();
-        }
-        let s = &mut self.state.stats;
-        s.steps += 1;
-        s.sac_s += sac_s;
-        s.model_s += model_s;
-        Ok(())
+    fn end_evaluation(&mut self) {
+        self.sac.end_evaluation();
+        self.state.eval_rng = self.eval_rng_start.clone();
     }
 
     fn take_metrics(&mut self) -> Row {
-        // Called once per evaluation, after it: the next evaluation starts the stream afresh.
-        self.state.eval_rng = self.eval_rng_start.clone();
         let s = std::mem::take(&mut self.state.stats);
         let mut row = if self.mode.learns_sac() {
             self.sac.take_metrics()
@@ -495,6 +433,73 @@ impl Agent for LoopSacAgent {
         let state: LoopState = read_json(&dir.join("loop_state.json"))?;
         self.planner.set_solution(&state.solution)?;
         self.state = state;
+        Ok(())
+    }
+}
+
+impl OnlineLearner for LoopSacAgent {
+    fn act(
+        &mut self,
+        obs: &[f64],
+        step: usize,
+        new_episode: bool,
+        action: &mut [f32],
+    ) -> Result<()> {
+        if new_episode {
+            self.planner.reset();
+        }
+        if self.mode == LoopMode::SacEvalLoop || !self.can_plan(step) {
+            // SAC's own rule: uniform before start_steps, then the stochastic actor.
+            return self.sac.act(obs, step, new_episode, action);
+        }
+        let t = Instant::now();
+        self.plan(obs, false, action)?;
+        let s = &mut self.state.stats;
+        s.plan_s += t.elapsed().as_secs_f64();
+        let stats = self.planner.stats();
+        s.planned += 1;
+        s.plan_best_return += stats.best_return;
+        s.plan_ess += stats.ess;
+        s.plan_cost += stats.planned_cost;
+        s.plan_safe += stats.safe_candidates as f64;
+        s.plan_fallbacks += stats.cost_fallback as usize;
+        s.plan_iterations += stats.iterations;
+        if self.mode.plans_for_sac() {
+            self.actor_mean()?;
+            let d2: f32 = self
+                .actor_action
+                .iter()
+                .zip(action.iter())
+                .map(|(a, b)| (a - b) * (a - b))
+                .sum();
+            self.state.stats.divergence += d2.sqrt() as f64;
+        }
+        Ok(())
+    }
+
+    fn observe(&mut self, t: &Transition<'_>) -> Result<()> {
+        let start = Instant::now();
+        if self.mode.learns_sac() {
+            self.sac.observe(t)?;
+        } else {
+            self.sac.store(t);
+        }
+        let sac_s = start.elapsed().as_secs_f64();
+        self.state.steps_seen += 1;
+        let mut model_s = 0.0;
+        // The fit needs a non-empty hold-out and training split.
+        let min_rows = (1.0 / self.model.config().holdout_ratio).ceil() as usize + 1;
+        if self.state.steps_seen.is_multiple_of(self.train_every)
+            && self.sac.buffer().len() >= min_rows
+        {
+            let start = Instant::now();
+            self.fit_model()?;
+            model_s = start.elapsed().as_secs_f64();
+        }
+        let s = &mut self.state.stats;
+        s.steps += 1;
+        s.sac_s += sac_s;
+        s.model_s += model_s;
         Ok(())
     }
 }

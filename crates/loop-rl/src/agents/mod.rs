@@ -1,5 +1,6 @@
-//! Learners that act in the online loop. Each implements [`Agent`]; the loop in `train::online`
-//! is the same for all of them.
+//! The learners. Each implements [`Learner`] and [`OnlineLearner`] or [`OfflineLearner`]; the
+//! loops in `train::online` and `train::offline` are the same for all of them. SAC, CRR and PLAS
+//! also implement [`PlanningPrior`]: LOOP plans with their actor and critic.
 
 pub mod crr;
 pub mod loop_offline;
@@ -44,10 +45,10 @@ pub(crate) fn finite_loss(loss: &loop_nn::Tensor, network: &str) -> Result<f64> 
 
 /// The agent that `config.run.algo` names, for this task (its spec and, for the planners, its
 /// termination function).
-pub fn build(config: &Config, env: &dyn Env) -> Result<Box<dyn Agent>> {
+pub fn build(config: &Config, env: &dyn Env) -> Result<Box<dyn OnlineLearner>> {
     let seeds = Seeds::new(config.run.seed);
     let spec = env.spec();
-    let planning = |mode| -> Result<Box<dyn Agent>> {
+    let planning = |mode| -> Result<Box<dyn OnlineLearner>> {
         Ok(Box::new(LoopSacAgent::new(
             config,
             mode,
@@ -87,15 +88,16 @@ pub fn build(config: &Config, env: &dyn Env) -> Result<Box<dyn Agent>> {
 
 /// The offline learner that `config.run.algo` names (`crr`, `plas`, `loop-crr`, `loop-plas`),
 /// for this task.
-pub fn build_offline(config: &Config, env: &dyn Env) -> Result<Box<dyn OfflineAgent>> {
+pub fn build_offline(config: &Config, env: &dyn Env) -> Result<Box<dyn OfflineLearner>> {
     if config.run.algo.is_offline_loop() {
         return Ok(Box::new(build_loop_offline(config, env)?));
     }
-    build_offline_base(config, env, config.run.algo)
+    let base: Box<dyn OfflineLearner> = build_offline_base(config, env, config.run.algo)?;
+    Ok(base)
 }
 
 /// The base learner `algo` (`crr` or `plas`).
-fn build_offline_base(config: &Config, env: &dyn Env, algo: Algo) -> Result<Box<dyn OfflineAgent>> {
+fn build_offline_base(config: &Config, env: &dyn Env, algo: Algo) -> Result<Box<dyn OfflineBase>> {
     let seeds = Seeds::new(config.run.seed);
     let spec = env.spec();
     let (obs_dim, space) = (spec.obs_dim(), &spec.action_space);
@@ -138,11 +140,74 @@ pub fn build_loop_offline(config: &Config, env: &dyn Env) -> Result<LoopOfflineA
     )
 }
 
-/// A learner of the offline loop: gradient steps on a fixed dataset, deterministic evaluation.
-pub trait OfflineAgent {
-    /// The columns this agent adds to `metrics.csv`.
+/// What every learner has, online or offline: its metrics, its deterministic policy and the
+/// other policies it evaluates, and its checkpoint.
+pub trait Learner {
+    /// The columns this learner adds to `metrics.csv` (after the loop's own); every value
+    /// [`Learner::take_metrics`] returns is one of them.
     fn metric_columns(&self) -> Vec<&'static str>;
-    /// Checks that the dataset fits this agent's task (dimensions, action bounds).
+
+    /// The deterministic action for evaluation (on the loop's separate evaluation environment);
+    /// `new_episode` says that `obs` is the first observation of an episode.
+    fn act_eval(&mut self, obs: &[f64], new_episode: bool, action: &mut [f32]) -> Result<()>;
+
+    /// Other deterministic policies the loop evaluates on the same episodes, by the metrics
+    /// column of their mean return (LOOP's `eval_actor_return`: the bare actor; LOOP offline's
+    /// `eval_base_return`: the base learner alone).
+    fn extra_evaluations(&self) -> Vec<&'static str> {
+        Vec::new()
+    }
+
+    /// The action of extra evaluation `which` (an index into [`Learner::extra_evaluations`]).
+    fn act_eval_extra(
+        &mut self,
+        which: usize,
+        obs: &[f64],
+        new_episode: bool,
+        action: &mut [f32],
+    ) -> Result<()> {
+        let _ = (obs, new_episode, action);
+        Err(Error::Input(format!(
+            "this learner has no extra evaluation {which}"
+        )))
+    }
+
+    /// Called once after each evaluation (all its episodes, the extra ones too): a planner
+    /// restarts its evaluation noise here, so that every evaluation (and `loop-rl eval` of a
+    /// checkpoint) plans with the same noise.
+    fn end_evaluation(&mut self) {}
+
+    /// The learner's metrics since the last call (averages of losses and the like).
+    fn take_metrics(&mut self) -> Row;
+
+    /// Writes everything needed to continue training into `dir` (networks, optimiser moments,
+    /// random streams; the replay buffer when `with_buffer` and the learner has one).
+    fn save(&self, dir: &Path, with_buffer: bool) -> Result<()>;
+
+    /// Restores what [`Learner::save`] wrote.
+    fn load(&mut self, dir: &Path, with_buffer: bool) -> Result<()>;
+}
+
+/// A learner of the online loop: it acts in the training environment and learns from each
+/// transition.
+pub trait OnlineLearner: Learner {
+    /// The action to execute in the training environment; `step` counts environment steps so far,
+    /// `new_episode` says that `obs` is the first observation of an episode.
+    fn act(
+        &mut self,
+        obs: &[f64],
+        step: usize,
+        new_episode: bool,
+        action: &mut [f32],
+    ) -> Result<()>;
+
+    /// Learns from one transition (store it, update what is due).
+    fn observe(&mut self, transition: &Transition<'_>) -> Result<()>;
+}
+
+/// A learner of the offline loop: gradient steps on a fixed dataset.
+pub trait OfflineLearner: Learner {
+    /// Checks that the dataset fits this learner's task (dimensions, action bounds).
     fn check_data(&self, data: &crate::buffer::TransitionData) -> Result<()>;
     /// Gradient steps at the start of `run.steps` that train a part the policy builds on (PLAS's
     /// VAE) and not the policy: the loop does not evaluate before they are done.
@@ -157,35 +222,13 @@ pub trait OfflineAgent {
     }
     /// One gradient step on a minibatch of `data`.
     fn update(&mut self, data: &crate::buffer::TransitionData) -> Result<()>;
-    /// The deterministic action for evaluation; `new_episode` says `obs` starts an episode.
-    fn act_eval(&mut self, obs: &[f64], new_episode: bool, action: &mut [f32]) -> Result<()>;
-    /// Other deterministic policies the loop evaluates on the same episodes, by the metrics
-    /// column of their mean return (LOOP offline: `eval_base_return`, the base learner alone).
-    fn extra_evaluations(&self) -> Vec<&'static str> {
-        Vec::new()
-    }
-    /// The action of extra evaluation `which`.
-    fn act_eval_extra(
-        &mut self,
-        which: usize,
-        obs: &[f64],
-        new_episode: bool,
-        action: &mut [f32],
-    ) -> Result<()> {
-        let _ = (obs, new_episode, action);
-        Err(Error::Input(format!(
-            "this learner has no extra evaluation {which}"
-        )))
-    }
-    /// The deterministic policy on a batch, `obs` `[rows, obs_dim]` → `out` `[rows, act_dim]`:
-    /// the actor prior of ARC-offline.
-    fn policy_batch(&mut self, obs: &[f32], rows: usize, out: &mut [f32]) -> Result<()> {
-        let _ = (obs, rows, out);
-        Err(Error::Input(
-            "this learner has no batched policy to plan with".into(),
-        ))
-    }
-    /// The critic on a batch, combined as `which` says: ARC-offline's terminal value.
+}
+
+/// A learner that can serve as ARC's actor prior and terminal value (SAC, CRR, PLAS).
+pub trait PlanningPrior {
+    /// The deterministic policy on a batch, `obs` `[rows, obs_dim]` → `out` `[rows, act_dim]`.
+    fn policy_batch(&mut self, obs: &[f32], rows: usize, out: &mut [f32]) -> Result<()>;
+    /// The critic on a batch, combined as `which` says.
     fn q_batch(
         &mut self,
         obs: &[f32],
@@ -193,67 +236,10 @@ pub trait OfflineAgent {
         rows: usize,
         which: crate::config::TerminalQ,
         out: &mut [f32],
-    ) -> Result<()> {
-        let _ = (obs, actions, rows, which, out);
-        Err(Error::Input(
-            "this learner has no critic to plan with".into(),
-        ))
-    }
-    /// Averages since the last call.
-    fn take_metrics(&mut self) -> Row;
-    /// Networks, optimiser moments and random streams.
-    fn save(&self, dir: &Path) -> Result<()>;
-    fn load(&mut self, dir: &Path) -> Result<()>;
-}
-
-/// An agent of the online loop.
-pub trait Agent {
-    /// The columns this agent adds to `metrics.csv` (after the loop's own).
-    fn metric_columns(&self) -> Vec<&'static str>;
-
-    /// The action to execute in the training environment; `step` counts environment steps so far,
-    /// `new_episode` says that `obs` is the first observation of an episode.
-    fn act(
-        &mut self,
-        obs: &[f64],
-        step: usize,
-        new_episode: bool,
-        action: &mut [f32],
     ) -> Result<()>;
-
-    /// The deterministic action for evaluation (on the loop's separate evaluation environment).
-    fn act_eval(&mut self, obs: &[f64], new_episode: bool, action: &mut [f32]) -> Result<()>;
-
-    /// Other deterministic policies the loop evaluates at each evaluation, by the metrics column
-    /// of their mean return (e.g. LOOP's `eval_actor_return`: the bare actor without planning).
-    fn extra_evaluations(&self) -> Vec<&'static str> {
-        Vec::new()
-    }
-
-    /// The action of extra evaluation `which` (an index into [`Agent::extra_evaluations`]).
-    fn act_eval_extra(
-        &mut self,
-        which: usize,
-        obs: &[f64],
-        new_episode: bool,
-        action: &mut [f32],
-    ) -> Result<()> {
-        let _ = (obs, new_episode, action);
-        Err(Error::Input(format!(
-            "this agent has no extra evaluation {which}"
-        )))
-    }
-
-    /// Learns from one transition (store it, update what is due).
-    fn observe(&mut self, transition: &Transition<'_>) -> Result<()>;
-
-    /// The agent's metrics since the last call (averages of losses and the like).
-    fn take_metrics(&mut self) -> Row;
-
-    /// Writes everything needed to continue training into `dir` (networks, optimiser moments,
-    /// random streams; the replay buffer when `with_buffer`).
-    fn save(&self, dir: &Path, with_buffer: bool) -> Result<()>;
-
-    /// Restores what [`Agent::save`] wrote.
-    fn load(&mut self, dir: &Path, with_buffer: bool) -> Result<()>;
 }
+
+/// An offline learner that LOOP offline plans on.
+pub trait OfflineBase: OfflineLearner + PlanningPrior {}
+
+impl<T: OfflineLearner + PlanningPrior> OfflineBase for T {}

@@ -22,7 +22,7 @@ use rand_distr::{Distribution, StandardNormal};
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 
-use super::{OfflineAgent, finite_loss};
+use super::{Learner, OfflineLearner, PlanningPrior, finite_loss};
 use crate::buffer::Batch;
 use crate::buffer::TransitionData;
 use crate::config::{PlasConfig, TerminalQ};
@@ -358,7 +358,7 @@ impl PlasAgent {
     }
 }
 
-impl OfflineAgent for PlasAgent {
+impl Learner for PlasAgent {
     fn metric_columns(&self) -> Vec<&'static str> {
         vec![
             "vae_loss",
@@ -372,6 +372,63 @@ impl OfflineAgent for PlasAgent {
         ]
     }
 
+    fn act_eval(&mut self, obs: &[f64], _new_episode: bool, action: &mut [f32]) -> Result<()> {
+        let mut obs32 = std::mem::take(&mut self.obs32);
+        for (d, s) in obs32.iter_mut().zip(obs) {
+            *d = *s as f32;
+        }
+        let result = self.policy_batch(&obs32, 1, action);
+        self.obs32 = obs32;
+        result
+    }
+
+    fn take_metrics(&mut self) -> Row {
+        let s = std::mem::take(&mut self.state.stats);
+        let mut row = Row::new();
+        row.set("updates", self.state.updates as f64)
+            .set("vae_updates", self.state.vae_updates as f64);
+        if s.vae_n > 0 {
+            let n = s.vae_n as f64;
+            row.set("vae_loss", s.vae_loss / n)
+                .set("recon_loss", s.recon_loss / n)
+                .set("kl_loss", s.kl_loss / n);
+        }
+        if s.n > 0 {
+            let n = s.n as f64;
+            row.set("q_loss", s.q_loss / n)
+                .set("pi_loss", s.pi_loss / n)
+                .set("q_mean", s.q_mean / n);
+        }
+        row
+    }
+
+    fn save(&self, dir: &Path, _with_buffer: bool) -> Result<()> {
+        self.params().save(dir.join("plas.safetensors"))?;
+        for (opt, name) in [
+            (&self.vae_opt, "plas_vae_adam"),
+            (&self.actor_opt, "plas_actor_adam"),
+            (&self.critic_opt, "plas_critic_adam"),
+        ] {
+            opt.save(dir.join(format!("{name}.safetensors")))?;
+        }
+        write_json(&dir.join("plas_state.json"), &self.state)
+    }
+
+    fn load(&mut self, dir: &Path, _with_buffer: bool) -> Result<()> {
+        self.params().load(dir.join("plas.safetensors"))?;
+        for (opt, name) in [
+            (&mut self.vae_opt, "plas_vae_adam"),
+            (&mut self.actor_opt, "plas_actor_adam"),
+            (&mut self.critic_opt, "plas_critic_adam"),
+        ] {
+            opt.load(dir.join(format!("{name}.safetensors")))?;
+        }
+        self.state = read_json(&dir.join("plas_state.json"))?;
+        Ok(())
+    }
+}
+
+impl OfflineLearner for PlasAgent {
     fn check_data(&self, data: &TransitionData) -> Result<()> {
         super::crr::check_dataset(data, self.obs_dim, &self.low, &self.high)
     }
@@ -390,7 +447,9 @@ impl OfflineAgent for PlasAgent {
         }
         self.policy_update()
     }
+}
 
+impl PlanningPrior for PlasAgent {
     fn policy_batch(&mut self, obs: &[f32], rows: usize, out: &mut [f32]) -> Result<()> {
         let (o, a, l) = (self.obs_dim, self.act_dim, self.latent);
         if obs.len() != rows * o || out.len() != rows * a {
@@ -457,60 +516,5 @@ impl OfflineAgent for PlasAgent {
             ws: &mut self.critic_ws,
         }
         .q(obs, actions, rows, which, out)
-    }
-
-    fn act_eval(&mut self, obs: &[f64], _new_episode: bool, action: &mut [f32]) -> Result<()> {
-        let mut obs32 = std::mem::take(&mut self.obs32);
-        for (d, s) in obs32.iter_mut().zip(obs) {
-            *d = *s as f32;
-        }
-        let result = self.policy_batch(&obs32, 1, action);
-        self.obs32 = obs32;
-        result
-    }
-
-    fn take_metrics(&mut self) -> Row {
-        let s = std::mem::take(&mut self.state.stats);
-        let mut row = Row::new();
-        row.set("updates", self.state.updates as f64)
-            .set("vae_updates", self.state.vae_updates as f64);
-        if s.vae_n > 0 {
-            let n = s.vae_n as f64;
-            row.set("vae_loss", s.vae_loss / n)
-                .set("recon_loss", s.recon_loss / n)
-                .set("kl_loss", s.kl_loss / n);
-        }
-        if s.n > 0 {
-            let n = s.n as f64;
-            row.set("q_loss", s.q_loss / n)
-                .set("pi_loss", s.pi_loss / n)
-                .set("q_mean", s.q_mean / n);
-        }
-        row
-    }
-
-    fn save(&self, dir: &Path) -> Result<()> {
-        self.params().save(dir.join("plas.safetensors"))?;
-        for (opt, name) in [
-            (&self.vae_opt, "plas_vae_adam"),
-            (&self.actor_opt, "plas_actor_adam"),
-            (&self.critic_opt, "plas_critic_adam"),
-        ] {
-            opt.save(dir.join(format!("{name}.safetensors")))?;
-        }
-        write_json(&dir.join("plas_state.json"), &self.state)
-    }
-
-    fn load(&mut self, dir: &Path) -> Result<()> {
-        self.params().load(dir.join("plas.safetensors"))?;
-        for (opt, name) in [
-            (&mut self.vae_opt, "plas_vae_adam"),
-            (&mut self.actor_opt, "plas_actor_adam"),
-            (&mut self.critic_opt, "plas_critic_adam"),
-        ] {
-            opt.load(dir.join(format!("{name}.safetensors")))?;
-        }
-        self.state = read_json(&dir.join("plas_state.json"))?;
-        Ok(())
     }
 }

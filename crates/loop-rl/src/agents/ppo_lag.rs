@@ -21,7 +21,7 @@ use rand_distr::{Distribution, StandardNormal};
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 
-use super::{Agent, finite_loss};
+use super::{Learner, OnlineLearner, finite_loss};
 use crate::buffer::{Rollout, SegmentEnd, Transition, gae};
 use crate::config::PpoLagConfig;
 use crate::error::{Error, Result};
@@ -429,7 +429,7 @@ fn fit_critic(
     scalar(&mse)
 }
 
-impl Agent for PpoLagAgent {
+impl Learner for PpoLagAgent {
     fn metric_columns(&self) -> Vec<&'static str> {
         vec![
             "lagrange_multiplier",
@@ -444,78 +444,11 @@ impl Agent for PpoLagAgent {
         ]
     }
 
-    fn act(&mut self, obs: &[f64], _step: usize, _new: bool, action: &mut [f32]) -> Result<()> {
-        if self.state.rollout.pending() {
-            return Err(Error::Input(
-                "ppo-lag: act was called twice without observe in between".into(),
-            ));
-        }
-        if self.cfg.obs_normalize {
-            self.state.normalizer.push(obs);
-        }
-        self.normalize_into_scratch(obs);
-        self.mean_at_scratch()?;
-        let (value, cost_value) = self.values_at_scratch()?;
-        let mut log_prob = -(self.act_dim as f64) * 0.5 * (2.0 * std::f64::consts::PI).ln();
-        let ro = &mut self.state.rollout;
-        ro.obs.extend_from_slice(&self.obs32);
-        for (j, a) in action.iter_mut().enumerate() {
-            let eps: f32 = StandardNormal.sample(&mut self.state.act_rng);
-            let ls = self.log_std[j];
-            let raw = self.out[j] + ls.exp() * eps;
-            log_prob += (-0.5 * eps * eps - ls) as f64;
-            ro.actions.push(raw);
-            *a = raw.clamp(self.low[j], self.high[j]);
-        }
-        ro.log_probs.push(log_prob as f32);
-        ro.values.push(value);
-        ro.cost_values.push(cost_value);
-        Ok(())
-    }
-
     fn act_eval(&mut self, obs: &[f64], _new: bool, action: &mut [f32]) -> Result<()> {
         self.normalize_into_scratch(obs);
         self.mean_at_scratch()?;
         for (j, a) in action.iter_mut().enumerate() {
             *a = self.out[j].clamp(self.low[j], self.high[j]);
-        }
-        Ok(())
-    }
-
-    fn observe(&mut self, t: &Transition<'_>) -> Result<()> {
-        let ro = &mut self.state.rollout;
-        if !ro.pending() {
-            return Err(Error::Input(
-                "ppo-lag learns only from transitions of its own actions: observe follows act"
-                    .into(),
-            ));
-        }
-        ro.rewards.push(t.reward);
-        ro.costs.push(t.cost);
-        self.state.episode_cost += t.cost;
-        let step = self.state.rollout.len() - 1;
-        let episode_over = t.terminated || t.truncated;
-        let epoch_full = self.state.rollout.len() >= self.cfg.steps_per_epoch;
-        if episode_over || epoch_full {
-            // Bootstrap from the next state unless the episode terminated there.
-            let (value, cost_value) = if t.terminated {
-                (0.0, 0.0)
-            } else {
-                self.normalize_into_scratch(t.next_obs);
-                self.values_at_scratch()?
-            };
-            self.state.rollout.ends.push(SegmentEnd {
-                step,
-                value,
-                cost_value,
-            });
-        }
-        if episode_over {
-            let c = std::mem::take(&mut self.state.episode_cost);
-            self.state.epoch_episode_costs.push(c);
-        }
-        if epoch_full {
-            self.update()?;
         }
         Ok(())
     }
@@ -571,6 +504,75 @@ impl Agent for PpoLagAgent {
         }
         self.state = read_json(&dir.join("ppo_lag_state.json"))?;
         self.sync_with_epoch()
+    }
+}
+
+impl OnlineLearner for PpoLagAgent {
+    fn act(&mut self, obs: &[f64], _step: usize, _new: bool, action: &mut [f32]) -> Result<()> {
+        if self.state.rollout.pending() {
+            return Err(Error::Input(
+                "ppo-lag: act was called twice without observe in between".into(),
+            ));
+        }
+        if self.cfg.obs_normalize {
+            self.state.normalizer.push(obs);
+        }
+        self.normalize_into_scratch(obs);
+        self.mean_at_scratch()?;
+        let (value, cost_value) = self.values_at_scratch()?;
+        let mut log_prob = -(self.act_dim as f64) * 0.5 * (2.0 * std::f64::consts::PI).ln();
+        let ro = &mut self.state.rollout;
+        ro.obs.extend_from_slice(&self.obs32);
+        for (j, a) in action.iter_mut().enumerate() {
+            let eps: f32 = StandardNormal.sample(&mut self.state.act_rng);
+            let ls = self.log_std[j];
+            let raw = self.out[j] + ls.exp() * eps;
+            log_prob += (-0.5 * eps * eps - ls) as f64;
+            ro.actions.push(raw);
+            *a = raw.clamp(self.low[j], self.high[j]);
+        }
+        ro.log_probs.push(log_prob as f32);
+        ro.values.push(value);
+        ro.cost_values.push(cost_value);
+        Ok(())
+    }
+
+    fn observe(&mut self, t: &Transition<'_>) -> Result<()> {
+        let ro = &mut self.state.rollout;
+        if !ro.pending() {
+            return Err(Error::Input(
+                "ppo-lag learns only from transitions of its own actions: observe follows act"
+                    .into(),
+            ));
+        }
+        ro.rewards.push(t.reward);
+        ro.costs.push(t.cost);
+        self.state.episode_cost += t.cost;
+        let step = self.state.rollout.len() - 1;
+        let episode_over = t.terminated || t.truncated;
+        let epoch_full = self.state.rollout.len() >= self.cfg.steps_per_epoch;
+        if episode_over || epoch_full {
+            // Bootstrap from the next state unless the episode terminated there.
+            let (value, cost_value) = if t.terminated {
+                (0.0, 0.0)
+            } else {
+                self.normalize_into_scratch(t.next_obs);
+                self.values_at_scratch()?
+            };
+            self.state.rollout.ends.push(SegmentEnd {
+                step,
+                value,
+                cost_value,
+            });
+        }
+        if episode_over {
+            let c = std::mem::take(&mut self.state.episode_cost);
+            self.state.epoch_episode_costs.push(c);
+        }
+        if epoch_full {
+            self.update()?;
+        }
+        Ok(())
     }
 }
 

@@ -6,7 +6,7 @@ use std::path::Path;
 use rand::Rng;
 use rand_pcg::Pcg64;
 
-use super::Agent;
+use super::{Learner, OnlineLearner};
 use crate::buffer::Transition;
 use crate::error::Result;
 use crate::io::{read_json, write_json};
@@ -33,29 +33,37 @@ impl RandomAgent {
     }
 }
 
-impl Agent for RandomAgent {
+impl Learner for RandomAgent {
     fn metric_columns(&self) -> Vec<&'static str> {
         Vec::new()
     }
-    fn act(&mut self, _obs: &[f64], _step: usize, _new: bool, action: &mut [f32]) -> Result<()> {
-        self.sample(action);
-        Ok(())
-    }
+
     fn act_eval(&mut self, _obs: &[f64], _new: bool, action: &mut [f32]) -> Result<()> {
         self.sample(action);
         Ok(())
     }
-    fn observe(&mut self, _transition: &Transition<'_>) -> Result<()> {
-        Ok(())
-    }
+
     fn take_metrics(&mut self) -> Row {
         Row::new()
     }
+
     fn save(&self, dir: &Path, _with_buffer: bool) -> Result<()> {
         write_json(&dir.join("random_agent.json"), &self.rng)
     }
+
     fn load(&mut self, dir: &Path, _with_buffer: bool) -> Result<()> {
         self.rng = read_json(&dir.join("random_agent.json"))?;
+        Ok(())
+    }
+}
+
+impl OnlineLearner for RandomAgent {
+    fn act(&mut self, _obs: &[f64], _step: usize, _new: bool, action: &mut [f32]) -> Result<()> {
+        self.sample(action);
+        Ok(())
+    }
+
+    fn observe(&mut self, _transition: &Transition<'_>) -> Result<()> {
         Ok(())
     }
 }

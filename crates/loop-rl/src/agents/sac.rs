@@ -14,7 +14,7 @@ use rand_distr::{Distribution, StandardNormal};
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 
-use super::{Agent, finite_loss};
+use super::{Learner, OnlineLearner, finite_loss};
 use crate::buffer::Transition;
 use crate::buffer::{Batch, ReplayBuffer};
 use crate::config::SacConfig;
@@ -249,38 +249,15 @@ impl SacAgent {
     }
 }
 
-impl Agent for SacAgent {
+impl Learner for SacAgent {
     fn metric_columns(&self) -> Vec<&'static str> {
         vec!["q_loss", "pi_loss", "alpha", "entropy", "q_mean", "updates"]
-    }
-
-    fn act(&mut self, obs: &[f64], step: usize, _new: bool, action: &mut [f32]) -> Result<()> {
-        if step < self.cfg.start_steps {
-            for (j, a) in action.iter_mut().enumerate() {
-                *a = self.state.act_rng.random_range(self.low[j]..=self.high[j]);
-            }
-            return Ok(());
-        }
-        self.sample_action(obs, action)
     }
 
     fn act_eval(&mut self, obs: &[f64], _new: bool, action: &mut [f32]) -> Result<()> {
         self.actor_forward(obs)?;
         for (j, a) in action.iter_mut().enumerate() {
             *a = self.scale(self.actor_out[j].tanh(), j);
-        }
-        Ok(())
-    }
-
-    fn observe(&mut self, t: &Transition<'_>) -> Result<()> {
-        self.store(t);
-        if self.state.steps_seen < self.cfg.start_steps || self.buffer.len() < self.cfg.batch_size {
-            return Ok(());
-        }
-        self.state.update_credit += self.cfg.updates_per_step;
-        while self.state.update_credit >= 1.0 {
-            self.state.update_credit -= 1.0;
-            self.update()?;
         }
         Ok(())
     }
@@ -326,6 +303,31 @@ impl Agent for SacAgent {
         self.state = read_json(&dir.join("sac_state.json"))?;
         if with_buffer {
             self.buffer.load(&dir.join("replay.npz"))?;
+        }
+        Ok(())
+    }
+}
+
+impl OnlineLearner for SacAgent {
+    fn act(&mut self, obs: &[f64], step: usize, _new: bool, action: &mut [f32]) -> Result<()> {
+        if step < self.cfg.start_steps {
+            for (j, a) in action.iter_mut().enumerate() {
+                *a = self.state.act_rng.random_range(self.low[j]..=self.high[j]);
+            }
+            return Ok(());
+        }
+        self.sample_action(obs, action)
+    }
+
+    fn observe(&mut self, t: &Transition<'_>) -> Result<()> {
+        self.store(t);
+        if self.state.steps_seen < self.cfg.start_steps || self.buffer.len() < self.cfg.batch_size {
+            return Ok(());
+        }
+        self.state.update_credit += self.cfg.updates_per_step;
+        while self.state.update_credit >= 1.0 {
+            self.state.update_credit -= 1.0;
+            self.update()?;
         }
         Ok(())
     }

@@ -3,7 +3,7 @@
 
 use loop_envs::Env;
 
-use crate::agents::Agent;
+use crate::agents::OnlineLearner;
 use crate::error::{Error, Result};
 
 /// Returns, lengths and costs of the evaluated episodes.
@@ -81,7 +81,7 @@ pub fn evaluate(
 /// the same episodes as [`evaluate`]: its metrics column and its result, in order.
 pub fn evaluate_extras(
     env: &mut dyn Env,
-    agent: &mut dyn Agent,
+    agent: &mut dyn OnlineLearner,
     episodes: usize,
     seed: u64,
 ) -> Result<Vec<(&'static str, EvalResult)>> {

@@ -16,7 +16,7 @@ use std::path::{Path, PathBuf};
 use loop_envs::Env;
 use rand::Rng;
 
-use crate::agents::{Agent, SacAgent};
+use crate::agents::{Learner, SacAgent};
 use crate::buffer::ReplayBuffer;
 use crate::config::{Algo, Config};
 use crate::data::{Dataset, DatasetMeta};

@@ -11,7 +11,7 @@ use super::eval::evaluate;
 use super::online::{Resume, Summary, at_step, build_env};
 use super::progress::Progress;
 use super::run_dir::RunDir;
-use crate::agents::OfflineAgent;
+use crate::agents::OfflineLearner;
 use crate::buffer::TransitionData;
 use crate::config::Config;
 use crate::data::{NextObs, ReferenceScores, normalised_score};
@@ -54,7 +54,7 @@ pub fn load_dataset(config: &Config) -> Result<(TransitionData, Option<Reference
 /// Trains `agent` on `data` to `config.run.steps` gradient steps, logging into `run`.
 pub fn train_offline(
     config: &Config,
-    agent: &mut dyn OfflineAgent,
+    agent: &mut dyn OfflineLearner,
     data: &TransitionData,
     refs: Option<&ReferenceScores>,
     run: &RunDir,
@@ -89,7 +89,7 @@ pub fn train_offline(
             MetricsWriter::create(&run.path, &columns, &tags).at(&metrics_path)?,
         ),
         Some(r) => {
-            agent.load(&r.checkpoint)?;
+            agent.load(&r.checkpoint, true)?;
             let metrics = MetricsWriter::resume(&run.path, &columns, &tags, r.state.metrics_rows)
                 .at(&metrics_path)?;
             (r.state, metrics)
@@ -121,10 +121,10 @@ pub fn train_offline(
         final_eval_std: None,
         checkpoint: None,
     };
-    let save = |state: &mut LoopState, agent: &dyn OfflineAgent, metrics: &MetricsWriter| {
+    let save = |state: &mut LoopState, agent: &dyn OfflineLearner, metrics: &MetricsWriter| {
         state.metrics_rows = metrics.rows();
         state.wall_s = wall_before + start.elapsed().as_secs_f64();
-        run.write_checkpoint(state, |dir| agent.save(dir))
+        run.write_checkpoint(state, |dir| agent.save(dir, true))
     };
     if state.step == 0 {
         // LOOP offline fits its ensemble here; the checkpoint keeps it if the run is stopped.
@@ -185,6 +185,7 @@ pub fn train_offline(
                     row.set(&cols[2], normalised_score(extra.mean_return(), r));
                 }
             }
+            agent.end_evaluation();
             row.extend(&agent.take_metrics());
             metrics.write(&row).at(&metrics_path)?;
             progress.eval(step, result.mean_return(), result.std_return());

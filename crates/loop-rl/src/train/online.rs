@@ -12,7 +12,7 @@ use super::checkpoint::{self, LoopState};
 use super::eval::{evaluate, evaluate_extras};
 use super::progress::Progress;
 use super::run_dir::RunDir;
-use crate::agents::Agent;
+use crate::agents::OnlineLearner;
 use crate::buffer::Transition;
 use crate::config::Config;
 use crate::error::{Error, IoContext, Result};
@@ -94,7 +94,7 @@ pub(super) fn at_step(e: Error, step: usize, run: &RunDir) -> Error {
 /// the next step boundary and returns.
 pub fn train_online(
     config: &Config,
-    agent: &mut dyn Agent,
+    agent: &mut dyn OnlineLearner,
     run: &RunDir,
     resume: Option<Resume>,
     stop: &AtomicBool,
@@ -168,7 +168,7 @@ pub fn train_online(
         final_eval_std: None,
         checkpoint: None,
     };
-    let save = |state: &mut LoopState, agent: &dyn Agent, metrics: &MetricsWriter| {
+    let save = |state: &mut LoopState, agent: &dyn OnlineLearner, metrics: &MetricsWriter| {
         state.metrics_rows = metrics.rows();
         state.wall_s = wall_before + start.elapsed().as_secs_f64();
         run.write_checkpoint(state, |dir| agent.save(dir, true))
@@ -267,6 +267,7 @@ pub fn train_online(
                 row.set(col, extra.mean_return())
                     .set(std_col, extra.std_return());
             }
+            agent.end_evaluation();
             row.extend(&agent.take_metrics());
             metrics.write(&row).at(&metrics_path)?;
             if config.run.policy_snapshots {

@@ -13,7 +13,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use super::eval::evaluate;
 use super::online::build_env;
 use super::{RunDir, load_dataset};
-use crate::agents::{LoopOfflineAgent, OfflineAgent, build_loop_offline};
+use crate::agents::{Learner, LoopOfflineAgent, build_loop_offline};
 use crate::config::{Config, Pessimism};
 use crate::data::{ReferenceScores, normalised_score};
 use crate::error::{Error, IoContext, Result};
@@ -283,7 +283,7 @@ pub fn offline_sweep(
     };
     let mut env = build_env(&config)?;
     let mut agent: LoopOfflineAgent = build_loop_offline(&config, env.as_ref())?;
-    agent.load(&ckpt)?;
+    agent.load(&ckpt, true)?;
     let (_, refs): (_, Option<ReferenceScores>) = load_dataset(&config)?;
     let seeds = Seeds::new(config.run.seed);
     let val_seed = seeds.seed("sweep");
@@ -346,6 +346,7 @@ pub fn offline_sweep(
         let r = evaluate(env.as_mut(), episodes, val_seed, |o, new, a| {
             agent.act_eval(o, new, a)
         })?;
+        agent.end_evaluation();
         let plan_ms = agent.take_metrics().get("plan_ms").unwrap_or(f64::NAN);
         let row = SweepRow {
             setting: *p,

@@ -6,33 +6,21 @@ use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use loop_rl::Config;
-use loop_rl::agents::{self, Agent};
+use loop_rl::agents::{self, Learner, OnlineLearner};
 use loop_rl::buffer::Transition;
 use loop_rl::report::Row;
 use loop_rl::train::{Resume, RunDir, build_env, checkpoint, train_online};
 
 /// Wraps an agent and raises the stop flag when the loop reaches `stop_at`.
 pub struct StopAt<'a> {
-    pub inner: Box<dyn Agent>,
+    pub inner: Box<dyn OnlineLearner>,
     pub stop_at: usize,
     pub flag: &'a AtomicBool,
 }
 
-impl Agent for StopAt<'_> {
+impl Learner for StopAt<'_> {
     fn metric_columns(&self) -> Vec<&'static str> {
         self.inner.metric_columns()
-    }
-    fn act(
-        &mut self,
-        obs: &[f64],
-        step: usize,
-        new: bool,
-        action: &mut [f32],
-    ) -> loop_rl::Result<()> {
-        if step + 1 == self.stop_at {
-            self.flag.store(true, Ordering::SeqCst);
-        }
-        self.inner.act(obs, step, new, action)
     }
     fn act_eval(&mut self, obs: &[f64], new: bool, action: &mut [f32]) -> loop_rl::Result<()> {
         self.inner.act_eval(obs, new, action)
@@ -49,8 +37,8 @@ impl Agent for StopAt<'_> {
     ) -> loop_rl::Result<()> {
         self.inner.act_eval_extra(which, obs, new, action)
     }
-    fn observe(&mut self, t: &Transition<'_>) -> loop_rl::Result<()> {
-        self.inner.observe(t)
+    fn end_evaluation(&mut self) {
+        self.inner.end_evaluation()
     }
     fn take_metrics(&mut self) -> Row {
         self.inner.take_metrics()
@@ -60,6 +48,24 @@ impl Agent for StopAt<'_> {
     }
     fn load(&mut self, dir: &Path, with_buffer: bool) -> loop_rl::Result<()> {
         self.inner.load(dir, with_buffer)
+    }
+}
+
+impl OnlineLearner for StopAt<'_> {
+    fn act(
+        &mut self,
+        obs: &[f64],
+        step: usize,
+        new: bool,
+        action: &mut [f32],
+    ) -> loop_rl::Result<()> {
+        if step + 1 == self.stop_at {
+            self.flag.store(true, Ordering::SeqCst);
+        }
+        self.inner.act(obs, step, new, action)
+    }
+    fn observe(&mut self, t: &Transition<'_>) -> loop_rl::Result<()> {
+        self.inner.observe(t)
     }
 }
 
