@@ -10,7 +10,9 @@ use crate::config::{ModelConfig, PlannerConfig};
 use crate::error::{Error, Result};
 use crate::model::{DynamicsModel, ModelDynamics};
 use crate::normalise::Normaliser;
-use crate::plan::{ActorWorkspace, CriticValue, CriticWorkspace, DeterministicActor, Planner};
+use crate::plan::{
+    ActorWorkspace, CriticValue, CriticWorkspace, DeterministicActor, PlanInputs, Planner,
+};
 use loop_envs::NeverTerminal;
 use loop_nn::{Device, TanhGaussian, TwinQ};
 use rand::{Rng, SeedableRng};
@@ -86,23 +88,23 @@ pub fn bench_plan(obs_dim: usize, act_dim: usize, json: bool) -> Result<()> {
     let mut checksum = 0.0f64;
     for i in 0..warmup + calls {
         let t = Instant::now();
-        let a = planner.act(
-            &obs,
-            true,
-            &mut ModelDynamics::new(&model, cfg.elites_only, &mut model_ws)?,
-            &mut CriticValue {
+        let a = planner.act(PlanInputs {
+            obs: &obs,
+            explore: true,
+            dynamics: &mut ModelDynamics::new(&model, cfg.elites_only, &mut model_ws)?,
+            value: &mut CriticValue {
                 net: &critic,
                 ws: &mut cws,
             },
-            &mut DeterministicActor {
+            actor: &mut DeterministicActor {
                 net: &actor,
                 low: &low,
                 high: &high,
                 ws: &mut aws,
             },
-            &NeverTerminal,
-            &mut rng,
-        )?;
+            task: &NeverTerminal,
+            rng: &mut rng,
+        })?;
         let dt = t.elapsed().as_secs_f64();
         checksum += a.iter().map(|&v| v as f64).sum::<f64>();
         if i >= warmup {

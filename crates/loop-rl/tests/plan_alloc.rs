@@ -9,7 +9,9 @@ use loop_envs::NeverTerminal;
 use loop_nn::{Device, TanhGaussian, TwinQ};
 use loop_rl::config::{ModelConfig, PlannerConfig, PlannerKind};
 use loop_rl::model::{DynamicsModel, ModelDynamics};
-use loop_rl::plan::{ActorWorkspace, CriticValue, CriticWorkspace, DeterministicActor, Planner};
+use loop_rl::plan::{
+    ActorWorkspace, CriticValue, CriticWorkspace, DeterministicActor, PlanInputs, Planner,
+};
 use plan_common::{GainActor, Linear, Quadratic};
 use rand::SeedableRng;
 use rand_pcg::Pcg64;
@@ -69,15 +71,15 @@ fn planning_allocates_nothing_when_warm() {
         for explore in [true, false, true, true] {
             let before = allocs();
             planner
-                .act(
-                    &obs,
+                .act(PlanInputs {
+                    obs: &obs,
                     explore,
-                    &mut dynamics,
-                    &mut value,
-                    &mut actor,
-                    &NeverTerminal,
-                    &mut rng,
-                )
+                    dynamics: &mut dynamics,
+                    value: &mut value,
+                    actor: &mut actor,
+                    task: &NeverTerminal,
+                    rng: &mut rng,
+                })
                 .unwrap();
             counts.push(allocs() - before);
         }
@@ -129,23 +131,23 @@ fn planning_through_the_real_networks_allocates_per_matmul_not_per_row() {
                 .map(|explore| {
                     let before = allocs();
                     planner
-                        .act(
-                            &obs,
+                        .act(PlanInputs {
+                            obs: &obs,
                             explore,
-                            &mut ModelDynamics::new(&model, true, &mut ws).unwrap(),
-                            &mut CriticValue {
+                            dynamics: &mut ModelDynamics::new(&model, true, &mut ws).unwrap(),
+                            value: &mut CriticValue {
                                 net: &critic,
                                 ws: &mut cws,
                             },
-                            &mut DeterministicActor {
+                            actor: &mut DeterministicActor {
                                 net: &actor,
                                 low: &low,
                                 high: &high,
                                 ws: &mut aws,
                             },
-                            &NeverTerminal,
-                            &mut rng,
-                        )
+                            task: &NeverTerminal,
+                            rng: &mut rng,
+                        })
                         .unwrap();
                     allocs() - before
                 })

@@ -4,7 +4,7 @@ mod plan_common;
 
 use loop_envs::{NeverTerminal, TaskFns};
 use loop_rl::config::{PlannerConfig, PlannerKind, TerminalQ, TrainAction};
-use loop_rl::plan::{Planner, Scorer, ZeroValue};
+use loop_rl::plan::{PlanInputs, Planner, Scorer, ZeroValue};
 use plan_common::{ConstActor, Constant, GainActor, Linear, Quadratic};
 use rand::SeedableRng;
 use rand_pcg::Pcg64;
@@ -36,15 +36,15 @@ fn lq_first_action(c: &PlannerConfig, seed: u64, scale: f32) -> Vec<f32> {
     let mut actor = ConstActor(vec![0.9, 0.9]);
     let mut rng = Pcg64::seed_from_u64(seed);
     planner
-        .act(
-            &S0,
-            false,
-            &mut dynamics,
-            &mut value,
-            &mut actor,
-            &NeverTerminal,
-            &mut rng,
-        )
+        .act(PlanInputs {
+            obs: &S0,
+            explore: false,
+            dynamics: &mut dynamics,
+            value: &mut value,
+            actor: &mut actor,
+            task: &NeverTerminal,
+            rng: &mut rng,
+        })
         .unwrap()
         .to_vec()
 }
@@ -106,15 +106,15 @@ fn a_terminal_value_that_prefers_one_action_wins() {
         let mut rng = Pcg64::seed_from_u64(7);
         // s = 0 so the preferred action is the target itself.
         let a = planner
-            .act(
-                &[0.0, 0.0],
-                false,
-                &mut Linear::new(2, 2, 0.0, 1.0),
-                &mut value,
-                &mut ConstActor(vec![-0.5, -0.5]),
-                &NeverTerminal,
-                &mut rng,
-            )
+            .act(PlanInputs {
+                obs: &[0.0, 0.0],
+                explore: false,
+                dynamics: &mut Linear::new(2, 2, 0.0, 1.0),
+                value: &mut value,
+                actor: &mut ConstActor(vec![-0.5, -0.5]),
+                task: &NeverTerminal,
+                rng: &mut rng,
+            })
             .unwrap()
             .to_vec();
         assert_near(&a, &[0.8, 0.2], 0.1, &format!("{kind:?}"));
@@ -138,15 +138,15 @@ fn actor_fraction_one_yields_only_actor_sequences() {
     for explore in [false, true] {
         planner.reset();
         let a = planner
-            .act(
-                &S0,
+            .act(PlanInputs {
+                obs: &S0,
                 explore,
-                &mut dynamics,
-                &mut value,
-                &mut GainActor(0.5),
-                &NeverTerminal,
-                &mut rng,
-            )
+                dynamics: &mut dynamics,
+                value: &mut value,
+                actor: &mut GainActor(0.5),
+                task: &NeverTerminal,
+                rng: &mut rng,
+            })
             .unwrap()
             .to_vec();
         // Every candidate starts with π(S0) = −0.5·S0, so the plan does too.
@@ -184,15 +184,15 @@ fn weights_stay_finite_with_huge_returns() {
             let mut planner = Planner::new(&cfg(kind), 0.99, 2, &LOW, &HIGH).unwrap();
             let mut rng = Pcg64::seed_from_u64(11);
             let a = planner
-                .act(
-                    &S0,
+                .act(PlanInputs {
+                    obs: &S0,
                     explore,
-                    &mut Linear::new(2, 3, 0.0, 1.0),
-                    &mut Huge,
-                    &mut ConstActor(vec![-0.5, 0.0]),
-                    &NeverTerminal,
-                    &mut rng,
-                )
+                    dynamics: &mut Linear::new(2, 3, 0.0, 1.0),
+                    value: &mut Huge,
+                    actor: &mut ConstActor(vec![-0.5, 0.0]),
+                    task: &NeverTerminal,
+                    rng: &mut rng,
+                })
                 .unwrap()
                 .to_vec();
             assert!(a.iter().all(|v| v.is_finite()), "{kind:?}: {a:?}");
@@ -349,15 +349,15 @@ fn same_seed_same_actions() {
             let mut actions = Vec::new();
             for _ in 0..4 {
                 let a = planner
-                    .act(
-                        &s,
-                        true,
-                        &mut dynamics,
-                        &mut ZeroValue,
-                        &mut GainActor(1.0),
-                        &NeverTerminal,
-                        &mut rng,
-                    )
+                    .act(PlanInputs {
+                        obs: &s,
+                        explore: true,
+                        dynamics: &mut dynamics,
+                        value: &mut ZeroValue,
+                        actor: &mut GainActor(1.0),
+                        task: &NeverTerminal,
+                        rng: &mut rng,
+                    })
                     .unwrap()
                     .to_vec();
                 for j in 0..2 {
@@ -382,15 +382,15 @@ fn train_time_sample_executes_a_candidate_and_keeps_it() {
     let mut planner = Planner::new(&c, 0.99, 2, &LOW, &HIGH).unwrap();
     let mut rng = Pcg64::seed_from_u64(2);
     let a = planner
-        .act(
-            &S0,
-            true,
-            &mut Linear::new(2, 3, 0.0, 20.0),
-            &mut ZeroValue,
-            &mut GainActor(1.0),
-            &NeverTerminal,
-            &mut rng,
-        )
+        .act(PlanInputs {
+            obs: &S0,
+            explore: true,
+            dynamics: &mut Linear::new(2, 3, 0.0, 20.0),
+            value: &mut ZeroValue,
+            actor: &mut GainActor(1.0),
+            task: &NeverTerminal,
+            rng: &mut rng,
+        })
         .unwrap()
         .to_vec();
     // The executed action is the first slot of the kept solution, and it is in the bounds.
@@ -470,15 +470,15 @@ fn horizon_zero_deploys_the_actor_itself() {
     let mut planner = Planner::new(&c, 0.99, 2, &LOW, &HIGH).unwrap();
     let mut rng = Pcg64::seed_from_u64(0);
     let mut act = |p: &mut Planner, explore: bool| {
-        p.act(
-            &S0,
+        p.act(PlanInputs {
+            obs: &S0,
             explore,
-            &mut Linear::new(2, 3, 0.0, 1.0),
-            &mut Constant(0.0),
-            &mut TwoFaced,
-            &NeverTerminal,
-            &mut rng,
-        )
+            dynamics: &mut Linear::new(2, 3, 0.0, 1.0),
+            value: &mut Constant(0.0),
+            actor: &mut TwoFaced,
+            task: &NeverTerminal,
+            rng: &mut rng,
+        })
         .unwrap()
         .to_vec()
     };
@@ -536,15 +536,15 @@ fn action_smoothing_blends_with_the_previous_plan() {
         // A constant actor and zero dynamics noise: every candidate is the same sequence, so
         // the plan is exactly the blended sequence.
         let step = |p: &mut Planner, a: f32| {
-            p.act(
-                &S0,
-                false,
-                &mut Linear::new(2, 3, 0.0, 1.0),
-                &mut Constant(0.0),
-                &mut ConstActor(vec![a, a]),
-                &NeverTerminal,
-                &mut Pcg64::seed_from_u64(1),
-            )
+            p.act(PlanInputs {
+                obs: &S0,
+                explore: false,
+                dynamics: &mut Linear::new(2, 3, 0.0, 1.0),
+                value: &mut Constant(0.0),
+                actor: &mut ConstActor(vec![a, a]),
+                task: &NeverTerminal,
+                rng: &mut Pcg64::seed_from_u64(1),
+            })
             .unwrap();
             p.solution().to_vec()
         };

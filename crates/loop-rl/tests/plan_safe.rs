@@ -6,7 +6,7 @@ mod plan_common;
 
 use loop_envs::TaskFns;
 use loop_rl::config::{PlannerConfig, SafeConfig, TerminalQ};
-use loop_rl::plan::{CostRollout, Planner, Scorer};
+use loop_rl::plan::{CostRollout, PlanInputs, Planner, Scorer};
 use plan_common::{ConstActor, Constant, Linear, Quadratic};
 use rand::SeedableRng;
 use rand_pcg::Pcg64;
@@ -140,15 +140,15 @@ fn plan_with(
     };
     let mut rng = Pcg64::seed_from_u64(seed);
     let a = planner
-        .act(
-            &[s0],
+        .act(PlanInputs {
+            obs: &[s0],
             explore,
-            &mut dynamics,
-            &mut value,
-            &mut ConstActor(vec![-1.0]),
+            dynamics: &mut dynamics,
+            value: &mut value,
+            actor: &mut ConstActor(vec![-1.0]),
             task,
-            &mut rng,
-        )
+            rng: &mut rng,
+        })
         .unwrap()[0];
     (a, planner)
 }

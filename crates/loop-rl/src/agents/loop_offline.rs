@@ -22,7 +22,7 @@ use crate::config::{Config, PlannerConfig, TerminalQ};
 use crate::error::{Error, Result};
 use crate::io::{read_json, write_json};
 use crate::model::{DynamicsModel, ModelDynamics, PredictWorkspace};
-use crate::plan::{Actor, Planner, Value};
+use crate::plan::{Actor, PlanInputs, Planner, Value};
 use crate::report::Row;
 use crate::seeding::Seeds;
 
@@ -175,15 +175,15 @@ impl LoopOfflineAgent {
         let elites_only = self.planner.config().elites_only;
         let mut dynamics = ModelDynamics::new(&self.model, elites_only, &mut self.model_ws)?;
         let base = Base(RefCell::new(self.base.as_mut()));
-        let a = self.planner.act(
-            &self.obs32,
-            false,
-            &mut dynamics,
-            &mut &base,
-            &mut &base,
-            self.task.as_ref(),
-            &mut self.eval_rng,
-        )?;
+        let a = self.planner.act(PlanInputs {
+            obs: &self.obs32,
+            explore: false,
+            dynamics: &mut dynamics,
+            value: &mut &base,
+            actor: &mut &base,
+            task: self.task.as_ref(),
+            rng: &mut self.eval_rng,
+        })?;
         action.copy_from_slice(a);
         Ok(())
     }

@@ -32,8 +32,8 @@ use crate::error::{Error, Result};
 use crate::io::{read_json, write_json};
 use crate::model::{DynamicsModel, ModelDynamics, PredictWorkspace};
 use crate::plan::{
-    Actor as _, ActorWorkspace, CriticValue, CriticWorkspace, DeterministicActor, NoActor, Planner,
-    ZeroValue,
+    Actor as _, ActorWorkspace, CriticValue, CriticWorkspace, DeterministicActor, NoActor,
+    PlanInputs, Planner, ZeroValue,
 };
 use crate::report::Row;
 use crate::seeding::Seeds;
@@ -238,33 +238,33 @@ impl LoopSacAgent {
         let mut dynamics = ModelDynamics::new(model, elites_only, model_ws)?;
         let explore = !eval;
         let a = if *mode == LoopMode::Pets {
-            planner.act(
-                obs32,
+            planner.act(PlanInputs {
+                obs: obs32,
                 explore,
-                &mut dynamics,
-                &mut ZeroValue,
-                &mut NoActor,
-                task.as_ref(),
+                dynamics: &mut dynamics,
+                value: &mut ZeroValue,
+                actor: &mut NoActor,
+                task: task.as_ref(),
                 rng,
-            )?
+            })?
         } else {
-            planner.act(
-                obs32,
+            planner.act(PlanInputs {
+                obs: obs32,
                 explore,
-                &mut dynamics,
-                &mut CriticValue {
+                dynamics: &mut dynamics,
+                value: &mut CriticValue {
                     net: sac.critics(),
                     ws: critic_ws,
                 },
-                &mut DeterministicActor {
+                actor: &mut DeterministicActor {
                     net: sac.actor(),
                     low,
                     high,
                     ws: actor_ws,
                 },
-                task.as_ref(),
+                task: task.as_ref(),
                 rng,
-            )?
+            })?
         };
         action.copy_from_slice(a);
         Ok(())

@@ -126,6 +126,20 @@ impl Value for ZeroValue {
     }
 }
 
+/// What one call of [`Planner::act`] reads: the state, whether it plans for training, the model,
+/// the terminal value, the actor prior, the task (termination and cost of predicted states) and
+/// the noise.
+pub struct PlanInputs<'a, D: ?Sized, V: ?Sized, A: ?Sized, R: ?Sized> {
+    pub obs: &'a [f32],
+    /// Training (the `train_action` rule) rather than evaluation (the first action of the mean).
+    pub explore: bool,
+    pub dynamics: &'a mut D,
+    pub value: &'a mut V,
+    pub actor: &'a mut A,
+    pub task: &'a dyn TaskFns,
+    pub rng: &'a mut R,
+}
+
 /// What one call of [`Planner::act`] found (for logging; no allocation).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct PlanStats {
@@ -370,25 +384,26 @@ impl Planner {
             .reserve(members, self.n_actor, self.obs_dim, self.act_dim);
     }
 
-    /// Plans from `obs` and returns the action to execute. `explore`: training (the
-    /// `train_action` rule) rather than evaluation (the first action of the mean).
+    /// Plans from `inputs.obs` and returns the action to execute (see [`PlanInputs`]).
     ///
     /// ARC and MPPI with `train_action = sample` execute the first action of one candidate drawn
     /// with probability w and keep that candidate as the next warm start; CEM always executes the
     /// mean. The rows are spread over `dynamics.members()` members: which members those are (the
     /// elites with `elites_only`) is the [`Dynamics`] implementation's choice. `actor` is only
     /// called by ARC with ⌊β·N⌋ > 0 (pass [`NoActor`] otherwise).
-    #[allow(clippy::too_many_arguments)]
     pub fn act<D: Dynamics + ?Sized, V: Value + ?Sized, A: Actor + ?Sized, R: Rng + ?Sized>(
         &mut self,
-        obs: &[f32],
-        explore: bool,
-        dynamics: &mut D,
-        value: &mut V,
-        actor: &mut A,
-        task: &dyn TaskFns,
-        rng: &mut R,
+        inputs: PlanInputs<'_, D, V, A, R>,
     ) -> Result<&[f32]> {
+        let PlanInputs {
+            obs,
+            explore,
+            dynamics,
+            value,
+            actor,
+            task,
+            rng,
+        } = inputs;
         let mut rng = RngRef(rng);
         if obs.len() != self.obs_dim
             || dynamics.obs_dim() != self.obs_dim
