@@ -11,6 +11,7 @@ pub mod data;
 pub mod error;
 pub mod io;
 pub mod model;
+pub mod model_planner;
 pub mod normalise;
 pub mod plan;
 pub mod report;

@@ -7,7 +7,6 @@
 //! Every evaluation logs the planner's return as `eval_return` and the base learner's own
 //! deterministic policy as `eval_base_return` on the same episodes: Table 5's two columns.
 
-use std::cell::RefCell;
 use std::path::Path;
 use std::sync::Arc;
 use std::time::Instant;
@@ -16,37 +15,16 @@ use loop_envs::TaskFns;
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 
-use super::{Learner, OfflineBase, OfflineLearner};
+use super::{Learner, OfflineBase, OfflineLearner, PlanningPrior};
 use crate::buffer::TransitionData;
-use crate::config::{Config, PlannerConfig, TerminalQ};
+use crate::config::{Config, PlannerConfig};
 use crate::error::{Error, Result};
 use crate::io::{read_json, write_json};
-use crate::model::{DynamicsModel, ModelDynamics, PredictWorkspace};
-use crate::plan::{Actor, PlanInputs, Planner, Value};
+use crate::model::DynamicsModel;
+use crate::model_planner::{ModelPlanner, PlanFor, PriorPlan};
+use crate::plan::Planner;
 use crate::report::Row;
 use crate::seeding::Seeds;
-
-/// The base learner as the planner's actor and terminal value: both borrow it for one call.
-struct Base<'a>(RefCell<&'a mut dyn OfflineBase>);
-
-impl Actor for &Base<'_> {
-    fn act(&mut self, obs: &[f32], rows: usize, out: &mut [f32]) -> Result<()> {
-        self.0.borrow_mut().policy_batch(obs, rows, out)
-    }
-}
-
-impl Value for &Base<'_> {
-    fn q(
-        &mut self,
-        obs: &[f32],
-        actions: &[f32],
-        rows: usize,
-        which: TerminalQ,
-        out: &mut [f32],
-    ) -> Result<()> {
-        self.0.borrow_mut().q_batch(obs, actions, rows, which, out)
-    }
-}
 
 /// Sums over the planned evaluation steps since the last metrics row.
 #[derive(Debug, Clone, Default, Serialize, Deserialize)]
@@ -71,21 +49,20 @@ struct LoopOfflineState {
 /// LOOP-CRR or LOOP-PLAS: a base offline learner, the ensemble and the ARC-offline planner.
 pub struct LoopOfflineAgent {
     base: Box<dyn OfflineBase>,
-    model: DynamicsModel,
-    model_ws: PredictWorkspace,
+    /// The ensemble and the ARC-offline planner (evaluation only: offline, nothing acts in
+    /// training).
+    core: ModelPlanner,
     /// `offline.model`: a fitted model directory to use instead of fitting.
     model_dir: String,
     model_rng: Pcg64,
-    planner: Planner,
     gamma: f64,
+    obs_dim: usize,
     low: Vec<f32>,
     high: Vec<f32>,
-    task: Arc<dyn TaskFns>,
     /// The evaluation planner's noise, restarted after every evaluation so that each evaluation
     /// (and `loop-rl eval` of a checkpoint) plans with the same noise.
     eval_rng: Pcg64,
     eval_rng_start: Pcg64,
-    obs32: Vec<f32>,
     base_action: Vec<f32>,
     state: LoopOfflineState,
 }
@@ -109,20 +86,18 @@ impl LoopOfflineAgent {
             act_dim,
             &mut seeds.rng("offline-model-init"),
         )?;
-        let mut agent = Self {
+        let planner = Planner::new(&config.planner, gamma, obs_dim, low, high)?;
+        Ok(Self {
             base,
-            model_ws: model.workspace(1),
-            model,
+            core: ModelPlanner::new(model, None, planner, task)?,
             model_dir: config.offline.model.clone(),
             model_rng: seeds.rng("offline-model-fit"),
-            planner: Planner::new(&config.planner, gamma, obs_dim, low, high)?,
             gamma,
+            obs_dim,
             low: low.to_vec(),
             high: high.to_vec(),
-            task,
             eval_rng: seeds.rng("offline-plan"),
             eval_rng_start: seeds.rng("offline-plan"),
-            obs32: vec![0.0; obs_dim],
             base_action: vec![0.0; act_dim],
             state: LoopOfflineState {
                 fitted: false,
@@ -130,62 +105,20 @@ impl LoopOfflineAgent {
                 epochs: None,
                 stats: Stats::default(),
             },
-        };
-        agent.fit_planner_to_model()?;
-        Ok(agent)
+        })
     }
 
     /// Replaces the planner's settings (`loop-rl offline sweep` evaluates a grid of them on one
     /// trained agent). The evaluation noise restarts.
     pub fn set_planner(&mut self, cfg: &PlannerConfig) -> Result<()> {
-        let obs_dim = self.obs32.len();
-        self.planner = Planner::new(cfg, self.gamma, obs_dim, &self.low, &self.high)?;
-        self.fit_planner_to_model()
-    }
-
-    /// Sizes the planner's and the model's buffers for the current planner and model (after
-    /// either changed); the evaluation noise restarts.
-    fn fit_planner_to_model(&mut self) -> Result<()> {
-        let (elites_only, particles) = {
-            let cfg = self.planner.config();
-            (cfg.elites_only, cfg.particles)
-        };
-        let members = if elites_only {
-            self.model.num_elites()
-        } else {
-            self.model.members()
-        };
-        self.planner.reserve(members);
-        let (n_cand, _) = self.planner.candidates();
-        self.model_ws = self.model.workspace(n_cand * particles);
-        // Fails now, not at the first planned step, for a model that cannot plan.
-        ModelDynamics::new(&self.model, elites_only, &mut self.model_ws)?;
+        let planner = Planner::new(cfg, self.gamma, self.obs_dim, &self.low, &self.high)?;
+        self.core.set_evaluation_planner(planner)?;
         self.eval_rng = self.eval_rng_start.clone();
         Ok(())
     }
 
     pub fn model(&self) -> &DynamicsModel {
-        &self.model
-    }
-
-    fn plan(&mut self, obs: &[f64], action: &mut [f32]) -> Result<()> {
-        for (d, s) in self.obs32.iter_mut().zip(obs) {
-            *d = *s as f32;
-        }
-        let elites_only = self.planner.config().elites_only;
-        let mut dynamics = ModelDynamics::new(&self.model, elites_only, &mut self.model_ws)?;
-        let base = Base(RefCell::new(self.base.as_mut()));
-        let a = self.planner.act(PlanInputs {
-            obs: &self.obs32,
-            explore: false,
-            dynamics: &mut dynamics,
-            value: &mut &base,
-            actor: &mut &base,
-            task: self.task.as_ref(),
-            rng: &mut self.eval_rng,
-        })?;
-        action.copy_from_slice(a);
-        Ok(())
+        self.core.model()
     }
 }
 
@@ -210,10 +143,21 @@ impl Learner for LoopOfflineAgent {
             ));
         }
         if new_episode {
-            self.planner.reset();
+            self.core.reset(PlanFor::Evaluation)?;
         }
         let t = Instant::now();
-        self.plan(obs, action)?;
+        let stats = {
+            let base: &mut dyn PlanningPrior = self.base.as_mut();
+            let prior = PriorPlan::new(base);
+            self.core.plan(
+                PlanFor::Evaluation,
+                obs,
+                &mut &prior,
+                &mut &prior,
+                &mut self.eval_rng,
+                action,
+            )?
+        };
         let plan_s = t.elapsed().as_secs_f64();
         self.base
             .act_eval(obs, new_episode, &mut self.base_action)?;
@@ -223,7 +167,6 @@ impl Learner for LoopOfflineAgent {
             .zip(action.iter())
             .map(|(a, b)| (a - b) * (a - b))
             .sum();
-        let stats = self.planner.stats();
         let s = &mut self.state.stats;
         s.planned += 1;
         s.plan_s += plan_s;
@@ -276,19 +219,16 @@ impl Learner for LoopOfflineAgent {
 
     fn save(&self, dir: &Path, with_buffer: bool) -> Result<()> {
         self.base.save(dir, with_buffer)?;
-        self.model.save(&dir.join("model"))?;
+        self.core.save_model(&dir.join("model"))?;
         write_json(&dir.join("loop_offline_state.json"), &self.state)
     }
 
     fn load(&mut self, dir: &Path, with_buffer: bool) -> Result<()> {
         self.base.load(dir, with_buffer)?;
-        self.model = DynamicsModel::load_for(
-            &dir.join("model"),
-            self.model.obs_dim(),
-            self.model.act_dim(),
-        )?;
+        self.core.load_model(&dir.join("model"))?;
         self.state = read_json(&dir.join("loop_offline_state.json"))?;
-        self.fit_planner_to_model()
+        self.eval_rng = self.eval_rng_start.clone();
+        Ok(())
     }
 }
 
@@ -308,7 +248,8 @@ impl OfflineLearner for LoopOfflineAgent {
         }
         let line = if self.model_dir.is_empty() {
             let t = Instant::now();
-            let report = self.model.fit(&data.transitions(), &mut self.model_rng)?;
+            let report = self.core.fit(&data.transitions(), &mut self.model_rng)?;
+            self.core.resize()?;
             self.state.holdout_mse = Some(report.elite_holdout_mse());
             self.state.epochs = Some(report.epochs);
             format!(
@@ -320,17 +261,18 @@ impl OfflineLearner for LoopOfflineAgent {
             )
         } else {
             let dir = Path::new(&self.model_dir);
-            let (o, a) = (self.model.obs_dim(), self.model.act_dim());
-            self.model = DynamicsModel::load_for(dir, o, a).map_err(|e| match e {
+            let (o, a) = (self.core.model().obs_dim(), self.core.model().act_dim());
+            let model = DynamicsModel::load_for(dir, o, a).map_err(|e| match e {
                 e @ Error::ModelDims { .. } => Error::Input(format!(
                     "offline.model {e}; fit one on this dataset with `loop-rl model fit --data DATASET --out DIR`"
                 )),
                 other => other,
             })?;
+            self.core.set_model(model)?;
             format!("ensemble loaded from {}", dir.display())
         };
         self.state.fitted = true;
-        self.fit_planner_to_model()?;
+        self.eval_rng = self.eval_rng_start.clone();
         Ok(Some(match base {
             Some(b) => format!("{b}; {line}"),
             None => line,

@@ -24,17 +24,15 @@ use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 
 use super::sac::SacAgent;
-use super::{Learner, OnlineLearner};
+use super::{Learner, OnlineLearner, PlanningPrior};
 use crate::buffer::Transition;
 use crate::buffer::Transitions;
 use crate::config::{Config, PlannerConfig, PlannerKind};
 use crate::error::{Error, Result};
 use crate::io::{read_json, write_json};
-use crate::model::{DynamicsModel, ModelDynamics, PredictWorkspace};
-use crate::plan::{
-    Actor as _, ActorWorkspace, CriticValue, CriticWorkspace, DeterministicActor, NoActor,
-    PlanInputs, Planner, ZeroValue,
-};
+use crate::model::DynamicsModel;
+use crate::model_planner::{ModelPlanner, PlanFor, PriorPlan};
+use crate::plan::{NoActor, PlanStats, Planner, ZeroValue};
 use crate::report::Row;
 use crate::seeding::Seeds;
 
@@ -111,21 +109,16 @@ struct LoopState {
 pub struct LoopSacAgent {
     mode: LoopMode,
     sac: SacAgent,
-    model: DynamicsModel,
-    model_ws: PredictWorkspace,
+    /// The ensemble with the training and the evaluation planner.
+    core: ModelPlanner,
     train_every: usize,
     start_steps: usize,
-    planner: Planner,
-    eval_planner: Planner,
     /// The start of the evaluation planner's stream.
     eval_rng_start: Pcg64,
-    task: Arc<dyn TaskFns>,
     low: Vec<f32>,
     high: Vec<f32>,
     obs32: Vec<f32>,
     actor_action: Vec<f32>,
-    critic_ws: CriticWorkspace,
-    actor_ws: ActorWorkspace,
     state: LoopState,
 }
 
@@ -151,30 +144,20 @@ impl LoopSacAgent {
         let (low, high) = action_space.bounds_f32();
         let mut planner = Planner::new(&pcfg, config.sac.gamma, obs_dim, &low, &high)?;
         let mut eval_planner = Planner::new(&pcfg, config.sac.gamma, obs_dim, &low, &high)?;
-        let members = if pcfg.elites_only {
-            config.model.elites
-        } else {
-            config.model.ensemble_size
-        };
         for p in [&mut planner, &mut eval_planner] {
             p.set_terminal_value(mode != LoopMode::Pets);
             if mode == LoopMode::SafeLoop {
                 p.set_safety(Some(config.safe.clone()))?;
             }
-            p.reserve(members);
         }
-        let (n_cand, _) = planner.candidates();
-        let rows = n_cand * pcfg.particles;
-        let mut model_ws = model.workspace(rows);
-        // Fails now, not at the first planned step, for a model that cannot plan.
-        ModelDynamics::new(&model, pcfg.elites_only, &mut model_ws)?;
+        let solution = planner.solution().to_vec();
         Ok(Self {
             mode,
             state: LoopState {
                 plan_rng: seeds.rng("plan"),
                 eval_rng: seeds.rng("eval-plan"),
                 model_rng: seeds.rng("model-fit"),
-                solution: planner.solution().to_vec(),
+                solution,
                 steps_seen: 0,
                 fits: 0,
                 last_holdout_mse: None,
@@ -183,20 +166,14 @@ impl LoopSacAgent {
                 stats: Stats::default(),
             },
             sac,
-            model,
-            model_ws,
+            core: ModelPlanner::new(model, Some(planner), eval_planner, task)?,
             train_every: config.model.train_every,
             start_steps: config.sac.start_steps,
-            planner,
-            eval_planner,
             eval_rng_start: seeds.rng("eval-plan"),
-            task,
             obs32: vec![0.0; obs_dim],
             actor_action: vec![0.0; act_dim],
             low,
             high,
-            critic_ws: CriticWorkspace::default(),
-            actor_ws: ActorWorkspace::default(),
         })
     }
 
@@ -205,86 +182,40 @@ impl LoopSacAgent {
     }
 
     pub fn model(&self) -> &DynamicsModel {
-        &self.model
+        self.core.model()
     }
 
-    /// Plans from `obs` with the training (`eval = false`) or the evaluation planner.
-    fn plan(&mut self, obs: &[f64], eval: bool, action: &mut [f32]) -> Result<()> {
-        for (d, s) in self.obs32.iter_mut().zip(obs) {
-            *d = *s as f32;
+    /// Plans from `obs` with the training or the evaluation planner: SAC's actor and critic as
+    /// the prior and terminal value (PETS: neither). The call's statistics.
+    fn plan(&mut self, obs: &[f64], which: PlanFor, action: &mut [f32]) -> Result<PlanStats> {
+        let rng = match which {
+            PlanFor::Training => &mut self.state.plan_rng,
+            PlanFor::Evaluation => &mut self.state.eval_rng,
+        };
+        if self.mode == LoopMode::Pets {
+            return self
+                .core
+                .plan(which, obs, &mut ZeroValue, &mut NoActor, rng, action);
         }
-        let Self {
-            mode,
-            sac,
-            model,
-            model_ws,
-            planner,
-            eval_planner,
-            task,
-            low,
-            high,
-            critic_ws,
-            actor_ws,
-            state,
-            obs32,
-            ..
-        } = self;
-        let (planner, rng) = if eval {
-            (eval_planner, &mut state.eval_rng)
-        } else {
-            (planner, &mut state.plan_rng)
-        };
-        let elites_only = planner.config().elites_only;
-        let mut dynamics = ModelDynamics::new(model, elites_only, model_ws)?;
-        let explore = !eval;
-        let a = if *mode == LoopMode::Pets {
-            planner.act(PlanInputs {
-                obs: obs32,
-                explore,
-                dynamics: &mut dynamics,
-                value: &mut ZeroValue,
-                actor: &mut NoActor,
-                task: task.as_ref(),
-                rng,
-            })?
-        } else {
-            planner.act(PlanInputs {
-                obs: obs32,
-                explore,
-                dynamics: &mut dynamics,
-                value: &mut CriticValue {
-                    net: sac.critics(),
-                    ws: critic_ws,
-                },
-                actor: &mut DeterministicActor {
-                    net: sac.actor(),
-                    low,
-                    high,
-                    ws: actor_ws,
-                },
-                task: task.as_ref(),
-                rng,
-            })?
-        };
-        action.copy_from_slice(a);
-        Ok(())
+        let sac: &mut dyn PlanningPrior = &mut self.sac;
+        let prior = PriorPlan::new(sac);
+        self.core
+            .plan(which, obs, &mut &prior, &mut &prior, rng, action)
     }
 
     /// The actor's deterministic action for the observation in `obs32`, into `actor_action`.
-    fn actor_mean(&mut self) -> Result<()> {
-        DeterministicActor {
-            net: self.sac.actor(),
-            low: &self.low,
-            high: &self.high,
-            ws: &mut self.actor_ws,
+    fn actor_mean(&mut self, obs: &[f64]) -> Result<()> {
+        for (d, s) in self.obs32.iter_mut().zip(obs) {
+            *d = *s as f32;
         }
-        .act(&self.obs32, 1, &mut self.actor_action)
+        self.sac
+            .policy_batch(&self.obs32, 1, &mut self.actor_action)
     }
 
     /// One training call of the ensemble on the whole buffer.
     fn fit_model(&mut self) -> Result<()> {
         let data = Transitions::from_buffer(self.sac.buffer());
-        let report = self.model.fit(&data, &mut self.state.model_rng)?;
+        let report = self.core.fit(&data, &mut self.state.model_rng)?;
         self.state.fits += 1;
         self.state.last_holdout_mse = Some(report.elite_holdout_mse());
         self.state.last_epochs = Some(report.epochs);
@@ -352,9 +283,10 @@ impl Learner for LoopSacAgent {
             return Ok(());
         }
         if new_episode {
-            self.eval_planner.reset();
+            self.core.reset(PlanFor::Evaluation)?;
         }
-        self.plan(obs, true, action)
+        self.plan(obs, PlanFor::Evaluation, action)?;
+        Ok(())
     }
 
     fn act_eval_extra(
@@ -417,21 +349,19 @@ impl Learner for LoopSacAgent {
 
     fn save(&self, dir: &Path, with_buffer: bool) -> Result<()> {
         self.sac.save(dir, with_buffer)?;
-        self.model.save(&dir.join("model"))?;
+        self.core.save_model(&dir.join("model"))?;
         let mut state = self.state.clone();
-        state.solution = self.planner.solution().to_vec();
+        state.solution = self.core.planner(PlanFor::Training)?.solution().to_vec();
         write_json(&dir.join("loop_state.json"), &state)
     }
 
     fn load(&mut self, dir: &Path, with_buffer: bool) -> Result<()> {
         self.sac.load(dir, with_buffer)?;
-        self.model = DynamicsModel::load_for(
-            &dir.join("model"),
-            self.model.obs_dim(),
-            self.model.act_dim(),
-        )?;
+        self.core.load_model(&dir.join("model"))?;
         let state: LoopState = read_json(&dir.join("loop_state.json"))?;
-        self.planner.set_solution(&state.solution)?;
+        self.core
+            .planner_mut(PlanFor::Training)?
+            .set_solution(&state.solution)?;
         self.state = state;
         Ok(())
     }
@@ -446,17 +376,16 @@ impl OnlineLearner for LoopSacAgent {
         action: &mut [f32],
     ) -> Result<()> {
         if new_episode {
-            self.planner.reset();
+            self.core.reset(PlanFor::Training)?;
         }
         if self.mode == LoopMode::SacEvalLoop || !self.can_plan(step) {
             // SAC's own rule: uniform before start_steps, then the stochastic actor.
             return self.sac.act(obs, step, new_episode, action);
         }
         let t = Instant::now();
-        self.plan(obs, false, action)?;
+        let stats = self.plan(obs, PlanFor::Training, action)?;
         let s = &mut self.state.stats;
         s.plan_s += t.elapsed().as_secs_f64();
-        let stats = self.planner.stats();
         s.planned += 1;
         s.plan_best_return += stats.best_return;
         s.plan_ess += stats.ess;
@@ -465,7 +394,7 @@ impl OnlineLearner for LoopSacAgent {
         s.plan_fallbacks += stats.cost_fallback as usize;
         s.plan_iterations += stats.iterations;
         if self.mode.plans_for_sac() {
-            self.actor_mean()?;
+            self.actor_mean(obs)?;
             let d2: f32 = self
                 .actor_action
                 .iter()
@@ -488,7 +417,7 @@ impl OnlineLearner for LoopSacAgent {
         self.state.steps_seen += 1;
         let mut model_s = 0.0;
         // The fit needs a non-empty hold-out and training split.
-        let min_rows = (1.0 / self.model.config().holdout_ratio).ceil() as usize + 1;
+        let min_rows = (1.0 / self.core.model().config().holdout_ratio).ceil() as usize + 1;
         if self.state.steps_seen.is_multiple_of(self.train_every)
             && self.sac.buffer().len() >= min_rows
         {

@@ -228,6 +228,18 @@ pub trait OfflineLearner: Learner {
 pub trait PlanningPrior {
     /// The deterministic policy on a batch, `obs` `[rows, obs_dim]` → `out` `[rows, act_dim]`.
     fn policy_batch(&mut self, obs: &[f32], rows: usize, out: &mut [f32]) -> Result<()>;
+    /// One sample of the stochastic policy per row, noise from `rng` (safeARC's stochastic
+    /// candidates); a deterministic policy returns [`PlanningPrior::policy_batch`]'s action.
+    fn sample_batch(
+        &mut self,
+        obs: &[f32],
+        rows: usize,
+        rng: &mut dyn rand::RngCore,
+        out: &mut [f32],
+    ) -> Result<()> {
+        let _ = rng;
+        self.policy_batch(obs, rows, out)
+    }
     /// The critic on a batch, combined as `which` says.
     fn q_batch(
         &mut self,

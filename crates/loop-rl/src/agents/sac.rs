@@ -14,12 +14,15 @@ use rand_distr::{Distribution, StandardNormal};
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 
-use super::{Learner, OnlineLearner, finite_loss};
+use super::{Learner, OnlineLearner, PlanningPrior, finite_loss};
 use crate::buffer::Transition;
 use crate::buffer::{Batch, ReplayBuffer};
-use crate::config::SacConfig;
+use crate::config::{SacConfig, TerminalQ};
 use crate::error::Result;
 use crate::io::{read_json, write_json};
+use crate::plan::{
+    Actor as _, ActorWorkspace, CriticValue, CriticWorkspace, DeterministicActor, Value as _,
+};
 use crate::report::Row;
 use crate::seeding::Seeds;
 
@@ -71,6 +74,9 @@ pub struct SacAgent {
     obs32: Vec<f32>,
     actor_out: Vec<f32>,
     ws: InferenceWorkspace,
+    // Scratch of the batched policy and critic that LOOP plans with.
+    plan_actor_ws: ActorWorkspace,
+    plan_critic_ws: CriticWorkspace,
 }
 
 impl SacAgent {
@@ -118,6 +124,8 @@ impl SacAgent {
             obs32: vec![0.0; obs_dim],
             actor_out: vec![0.0; 2 * act_dim],
             ws: InferenceWorkspace::new(),
+            plan_actor_ws: ActorWorkspace::default(),
+            plan_critic_ws: CriticWorkspace::default(),
             low,
             high,
             device,
@@ -330,5 +338,49 @@ impl OnlineLearner for SacAgent {
             self.update()?;
         }
         Ok(())
+    }
+}
+/// SAC as ARC's prior and terminal value: the deterministic actor (tanh of the mean, scaled to
+/// the bounds), samples of its tanh-Gaussian policy, and the twin critics.
+impl PlanningPrior for SacAgent {
+    fn policy_batch(&mut self, obs: &[f32], rows: usize, out: &mut [f32]) -> Result<()> {
+        DeterministicActor {
+            net: &self.actor,
+            low: &self.low,
+            high: &self.high,
+            ws: &mut self.plan_actor_ws,
+        }
+        .act(obs, rows, out)
+    }
+
+    fn sample_batch(
+        &mut self,
+        obs: &[f32],
+        rows: usize,
+        rng: &mut dyn rand::RngCore,
+        out: &mut [f32],
+    ) -> Result<()> {
+        DeterministicActor {
+            net: &self.actor,
+            low: &self.low,
+            high: &self.high,
+            ws: &mut self.plan_actor_ws,
+        }
+        .sample(obs, rows, rng, out)
+    }
+
+    fn q_batch(
+        &mut self,
+        obs: &[f32],
+        actions: &[f32],
+        rows: usize,
+        which: TerminalQ,
+        out: &mut [f32],
+    ) -> Result<()> {
+        CriticValue {
+            net: &self.critics,
+            ws: &mut self.plan_critic_ws,
+        }
+        .q(obs, actions, rows, which, out)
     }
 }
