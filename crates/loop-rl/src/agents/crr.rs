@@ -14,6 +14,7 @@ use loop_nn::{Adam, AdamConfig, Device, InferenceWorkspace, Params, TanhGaussian
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 
+use super::blocks::{BatchTensors, twin_td_step};
 use super::{Learner, OfflineLearner, PlanningPrior, finite_loss};
 use crate::buffer::Batch;
 use crate::buffer::TransitionData;
@@ -240,32 +241,30 @@ impl OfflineLearner for CrrAgent {
 
     fn update(&mut self, data: &TransitionData) -> Result<()> {
         data.sample_into(&mut self.batch, &mut self.state.sample_rng);
-        let (b, o, a) = (self.cfg.batch_size, self.obs_dim, self.act_dim);
+        let b = self.cfg.batch_size;
         let dev = &self.device;
-        let obs = Tensor::from_slice(&self.batch.obs, (b, o), dev)?;
-        let act = Tensor::from_slice(&self.batch.actions, (b, a), dev)?;
-        let rew = Tensor::from_slice(&self.batch.rewards, b, dev)?;
-        let next = Tensor::from_slice(&self.batch.next_obs, (b, o), dev)?;
-        let not_done: Vec<f32> = self.batch.terminated.iter().map(|t| 1.0 - t).collect();
-        let not_done = Tensor::from_vec(not_done, b, dev)?;
+        let t = BatchTensors::new(&self.batch, self.obs_dim, self.act_dim, dev)?;
+        let (obs, act, next) = (&t.obs, &t.actions, &t.next_obs);
 
         // Critics: y = r + γ (1 − terminated) min Q'(s', a'), a' ~ π(·|s').
         let eps = self.actor.noise(b, dev, &mut self.state.update_rng)?;
-        let next_pi = self.actor.sample_detached(&next, &eps)?;
-        let next_in = Tensor::cat(&[&next, &next_pi.action.detach()], 1)?;
+        let next_pi = self.actor.sample_detached(next, &eps)?;
+        let next_in = Tensor::cat(&[next, &next_pi.action.detach()], 1)?;
         let q_next = self.critics.min_target(&next_in)?;
-        let y = (rew + ((q_next * not_done)? * self.gamma)?)?.detach();
-        let data_in = Tensor::cat(&[&obs, &act], 1)?;
-        let q = self.critics.forward(&data_in)?;
-        let err = q.broadcast_sub(&y.unsqueeze(0)?)?;
-        let q_loss = err.sqr()?.mean(1)?.sum_all()?;
-        finite_loss(&q_loss, "CRR critic")?;
-        self.critic_opt.backward_step(&q_loss)?;
+        let y = t.td_target(q_next, self.gamma)?;
+        let data_in = Tensor::cat(&[obs, act], 1)?;
+        let (_, q_loss) = twin_td_step(
+            &self.critics,
+            &mut self.critic_opt,
+            &data_in,
+            &y,
+            "CRR critic",
+        )?;
 
         // Advantage of the dataset's action over m policy samples, with the updated critics.
         let m = self.cfg.action_samples;
         let q_data = self.critics.min_detached(&data_in)?;
-        let reps: Vec<&Tensor> = std::iter::repeat_n(&obs, m).collect();
+        let reps: Vec<&Tensor> = std::iter::repeat_n(obs, m).collect();
         let obs_m = Tensor::cat(&reps, 0)?;
         let eps = self.actor.noise(m * b, dev, &mut self.state.update_rng)?;
         let pi = self.actor.sample_detached(&obs_m, &eps)?;
@@ -281,7 +280,7 @@ impl OfflineLearner for CrrAgent {
         let weights = Tensor::from_vec(w, b, dev)?;
 
         // Actor: weighted regression onto the dataset's actions.
-        let log_prob = self.actor.log_prob_of(&obs, &act)?;
+        let log_prob = self.actor.log_prob_of(obs, act)?;
         let pi_loss = (log_prob * weights)?.mean_all()?.neg()?;
         finite_loss(&pi_loss, "CRR actor")?;
         self.actor_opt.backward_step(&pi_loss)?;

@@ -2,6 +2,7 @@
 //! loops in `train::online` and `train::offline` are the same for all of them. SAC, CRR and PLAS
 //! also implement [`PlanningPrior`]: LOOP plans with their actor and critic.
 
+mod blocks;
 pub mod crr;
 pub mod loop_offline;
 pub mod loop_sac;

@@ -22,6 +22,7 @@ use rand_distr::{Distribution, StandardNormal};
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 
+use super::blocks::{BatchTensors, twin_td_step};
 use super::{Learner, OfflineLearner, PlanningPrior, finite_loss};
 use crate::buffer::Batch;
 use crate::buffer::TransitionData;
@@ -293,39 +294,32 @@ impl PlasAgent {
     }
 
     fn policy_update(&mut self) -> Result<()> {
-        let (b, o, a) = (self.cfg.batch_size, self.obs_dim, self.act_dim);
-        let dev = &self.device;
-        let obs = Tensor::from_slice(&self.batch.obs, (b, o), dev)?;
-        let act = Tensor::from_slice(&self.batch.actions, (b, a), dev)?;
-        let rew = Tensor::from_slice(&self.batch.rewards, b, dev)?;
-        let next = Tensor::from_slice(&self.batch.next_obs, (b, o), dev)?;
-        let not_done: Vec<f32> = self.batch.terminated.iter().map(|t| 1.0 - t).collect();
-        let not_done = Tensor::from_vec(not_done, b, dev)?;
+        let t = BatchTensors::new(&self.batch, self.obs_dim, self.act_dim, &self.device)?;
+        let (obs, act, next) = (&t.obs, &t.actions, &t.next_obs);
 
         // Critics: y = r + γ (1 − terminated) (λ min + (1 − λ) max) of Q'(s', π'(s')).
         let perturb_target = self.perturb.as_ref().map(|(_, t)| t);
         let next_a = self
-            .policy_action(&next, &self.actor_target, perturb_target, true)?
+            .policy_action(next, &self.actor_target, perturb_target, true)?
             .detach();
-        let next_in = Tensor::cat(&[&next, &next_a], 1)?;
+        let next_in = Tensor::cat(&[next, &next_a], 1)?;
         let q_next = self.critics.target(&next_in)?;
         let lambda = self.cfg.lambda;
         let q_soft = ((q_next.min(0)? * lambda)? + (q_next.max(0)? * (1.0 - lambda))?)?;
-        let y = (rew + ((q_soft * not_done)? * self.cfg.gamma)?)?.detach();
-        let data_in = Tensor::cat(&[&obs, &act], 1)?;
-        let q = self.critics.forward(&data_in)?;
-        let err = q.broadcast_sub(&y.unsqueeze(0)?)?;
-        let q_loss = err
-            .sqr()
-            .and_then(|x| x.mean(1))
-            .and_then(|x| x.sum_all())?;
-        finite_loss(&q_loss, "PLAS critic")?;
-        self.critic_opt.backward_step(&q_loss)?;
+        let y = t.td_target(q_soft, self.cfg.gamma)?;
+        let data_in = Tensor::cat(&[obs, act], 1)?;
+        let (q, q_loss) = twin_td_step(
+            &self.critics,
+            &mut self.critic_opt,
+            &data_in,
+            &y,
+            "PLAS critic",
+        )?;
 
         // Policy: maximise Q1(s, D(s, π(s))) through the frozen decoder and critics.
         let perturb = self.perturb.as_ref().map(|(p, _)| p);
-        let pi_a = self.policy_action(&obs, &self.actor, perturb, false)?;
-        let pi_in = Tensor::cat(&[&obs, &pi_a], 1)?;
+        let pi_a = self.policy_action(obs, &self.actor, perturb, false)?;
+        let pi_in = Tensor::cat(&[obs, &pi_a], 1)?;
         let q1 = self
             .critics
             .forward_detached(&pi_in)

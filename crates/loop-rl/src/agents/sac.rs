@@ -14,6 +14,7 @@ use rand_distr::{Distribution, StandardNormal};
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 
+use super::blocks::{BatchTensors, twin_td_step};
 use super::{Learner, OnlineLearner, PlanningPrior, finite_loss};
 use crate::buffer::Transition;
 use crate::buffer::{Batch, ReplayBuffer};
@@ -195,35 +196,33 @@ impl SacAgent {
     pub fn update(&mut self) -> Result<()> {
         self.buffer
             .sample_into(&mut self.state.sample_rng, &mut self.batch);
-        let (b, o, a) = (self.cfg.batch_size, self.obs_dim, self.act_dim);
+        let b = self.cfg.batch_size;
         let dev = &self.device;
-        let obs = Tensor::from_slice(&self.batch.obs, (b, o), dev)?;
-        let act = Tensor::from_slice(&self.batch.actions, (b, a), dev)?;
-        let rew = Tensor::from_slice(&self.batch.rewards, b, dev)?;
-        let next = Tensor::from_slice(&self.batch.next_obs, (b, o), dev)?;
-        let not_done: Vec<f32> = self.batch.terminated.iter().map(|t| 1.0 - t).collect();
-        let not_done = Tensor::from_vec(not_done, b, dev)?;
+        let t = BatchTensors::new(&self.batch, self.obs_dim, self.act_dim, dev)?;
+        let (obs, next) = (&t.obs, &t.next_obs);
         let log_alpha = self.log_alpha.as_tensor().to_scalar::<f32>()? as f64;
         let alpha = log_alpha.exp();
 
         // Critic target: r + γ (1 − terminated) (min Q'(s', a') − α log π(a'|s')), a' ~ π(·|s').
         let eps = self.actor.noise(b, dev, &mut self.state.update_rng)?;
-        let next_pi = self.actor.sample_detached(&next, &eps)?;
-        let next_in = Tensor::cat(&[&next, &next_pi.action.detach()], 1)?;
+        let next_pi = self.actor.sample_detached(next, &eps)?;
+        let next_in = Tensor::cat(&[next, &next_pi.action.detach()], 1)?;
         let q_next = self.critics.min_target(&next_in)?;
         let soft = (q_next - (next_pi.log_prob.detach() * alpha)?)?;
-        let y = (rew + ((soft * not_done)? * self.cfg.gamma)?)?.detach();
-        let q = self.critics.forward(&Tensor::cat(&[&obs, &act], 1)?)?;
-        let err = q.broadcast_sub(&y.unsqueeze(0)?)?;
-        // Sum over the two critics of each one's mean squared error.
-        let q_loss = err.sqr()?.mean(1)?.sum_all()?;
-        finite_loss(&q_loss, "SAC critic")?;
-        self.critic_opt.backward_step(&q_loss)?;
+        let y = t.td_target(soft, self.cfg.gamma)?;
+        let obs_act = Tensor::cat(&[obs, &t.actions], 1)?;
+        let (_, q_loss) = twin_td_step(
+            &self.critics,
+            &mut self.critic_opt,
+            &obs_act,
+            &y,
+            "SAC critic",
+        )?;
 
         // Actor: minimise E[α log π(a|s) − min Q(s, a)], a reparameterised, critics constant.
         let eps = self.actor.noise(b, dev, &mut self.state.update_rng)?;
-        let pi = self.actor.sample(&obs, &eps)?;
-        let pi_in = Tensor::cat(&[&obs, &pi.action], 1)?;
+        let pi = self.actor.sample(obs, &eps)?;
+        let pi_in = Tensor::cat(&[obs, &pi.action], 1)?;
         let q_pi = self.critics.min_detached(&pi_in)?;
         let pi_loss = ((&pi.log_prob * alpha)? - &q_pi)?.mean_all()?;
         finite_loss(&pi_loss, "SAC actor")?;

@@ -1,0 +1,56 @@
+//! Building blocks that several learners share: a sampled minibatch as tensors, the TD target
+//! r + γ (1 − terminated) V(s′), and the twin-critic regression step towards it.
+
+use loop_nn::{Adam, Device, Tensor, TwinQ};
+
+use super::finite_loss;
+use crate::buffer::Batch;
+use crate::error::Result;
+
+/// A minibatch of `b` transitions as tensors: `obs` and `next_obs` `[b, obs_dim]`, `actions`
+/// `[b, act_dim]`, `rewards` and `not_done` (1 − terminated) `[b]`.
+pub(crate) struct BatchTensors {
+    pub obs: Tensor,
+    pub actions: Tensor,
+    pub rewards: Tensor,
+    pub next_obs: Tensor,
+    pub not_done: Tensor,
+}
+
+impl BatchTensors {
+    pub fn new(batch: &Batch, obs_dim: usize, act_dim: usize, dev: &Device) -> Result<Self> {
+        let b = batch.size;
+        let not_done: Vec<f32> = batch.terminated.iter().map(|t| 1.0 - t).collect();
+        Ok(Self {
+            obs: Tensor::from_slice(&batch.obs, (b, obs_dim), dev)?,
+            actions: Tensor::from_slice(&batch.actions, (b, act_dim), dev)?,
+            rewards: Tensor::from_slice(&batch.rewards, b, dev)?,
+            next_obs: Tensor::from_slice(&batch.next_obs, (b, obs_dim), dev)?,
+            not_done: Tensor::from_vec(not_done, b, dev)?,
+        })
+    }
+
+    /// The TD target r + γ (1 − terminated) `next_value`, detached.
+    pub fn td_target(&self, next_value: Tensor, gamma: f64) -> Result<Tensor> {
+        Ok((&self.rewards + ((next_value * &self.not_done)? * gamma)?)?.detach())
+    }
+}
+
+/// One gradient step of the twin critics towards `y` `[b]` on `obs_act` `[b, obs + act]`: the
+/// sum over the two critics of each one's mean squared error, checked finite before the step
+/// (`network` names the learner's critic in the error). Returns both critics' predictions
+/// `[2, b]` (from before the step) and the loss.
+pub(crate) fn twin_td_step(
+    critics: &TwinQ,
+    opt: &mut Adam,
+    obs_act: &Tensor,
+    y: &Tensor,
+    network: &str,
+) -> Result<(Tensor, Tensor)> {
+    let q = critics.forward(obs_act)?;
+    let err = q.broadcast_sub(&y.unsqueeze(0)?)?;
+    let q_loss = err.sqr()?.mean(1)?.sum_all()?;
+    finite_loss(&q_loss, network)?;
+    opt.backward_step(&q_loss)?;
+    Ok((q, q_loss))
+}
