@@ -14,7 +14,7 @@ pub use eval::{EvalResult, evaluate, evaluate_extras};
 pub use offline::{load_dataset, train_offline};
 pub use online::{Resume, Summary, build_env, train_online};
 pub use run_dir::RunDir;
-pub use setup::{Layers, Resolved, Start, resolve, start_new, start_resume};
+pub use setup::{Finished, Layers, Resolved, Start, resolve, run, start_new, start_resume};
 pub use sweep::{SweepGrid, offline_sweep};
 
 use std::sync::atomic::{AtomicBool, Ordering};

@@ -10,7 +10,10 @@
 
 use std::path::{Path, PathBuf};
 
-use super::online::{Resume, build_env};
+use std::sync::atomic::AtomicBool;
+
+use super::offline::{load_dataset, train_offline};
+use super::online::{Resume, Summary, build_env, train_online};
 use super::run_dir::RunDir;
 use crate::agents;
 use crate::buffer::TransitionData;
@@ -152,6 +155,58 @@ pub struct Start {
 /// Whether the run's algorithm learns from a dataset (the offline loop).
 pub fn is_offline(config: &Config) -> bool {
     config.run.algo.is_offline()
+}
+
+/// A training session that ended: its run, its task and how far it got.
+pub struct Finished {
+    pub config: Config,
+    pub run: RunDir,
+    /// The task's registry id.
+    pub task: String,
+    pub summary: Summary,
+}
+
+/// Trains a started run (new or resumed) to its last step, or until `stop` is raised: builds the
+/// task and the learner the config names, reads an offline run's dataset (unless `start` holds
+/// it already), and runs the online or the offline loop. The caller sets up the process first
+/// (the thread pool, the log, a Ctrl-C handler that raises `stop`).
+pub fn run(start: Start, stop: &AtomicBool) -> Result<Finished> {
+    let Start {
+        config,
+        run,
+        resume,
+        mut dataset,
+        ..
+    } = start;
+    let env = build_env(&config)?;
+    let task = env.spec().id.clone();
+    let summary = if is_offline(&config) {
+        let mut agent = agents::build_offline(&config, env.as_ref())?;
+        drop(env);
+        let (data, refs) = match dataset.take() {
+            Some(loaded) => loaded,
+            None => load_dataset(&config)?,
+        };
+        train_offline(
+            &config,
+            agent.as_mut(),
+            &data,
+            refs.as_ref(),
+            &run,
+            resume,
+            stop,
+        )?
+    } else {
+        let mut agent = agents::build(&config, env.as_ref())?;
+        drop(env);
+        train_online(&config, agent.as_mut(), &run, resume, stop)?
+    };
+    Ok(Finished {
+        config,
+        run,
+        task,
+        summary,
+    })
 }
 
 /// Checks that a run of `config` can start: the task builds, the agent builds for it, an offline
