@@ -1,4 +1,4 @@
-"""Writes small datasets in the layouts loop-rl reads, for crates/loop-rl/tests/data.rs.
+"""Writes small datasets in the layouts loop-rl reads, for crates/loop-rl/tests/it/data.rs.
 
 usage: python3 scripts/write_dataset_fixtures.py OUT_DIR
 

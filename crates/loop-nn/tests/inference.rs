@@ -1,5 +1,6 @@
 //! The slice inference path: same values as the autograd path, and no allocation once warm.
 
+#[path = "it/common/mod.rs"]
 mod common;
 use candle_core::Device;
 use common::*;

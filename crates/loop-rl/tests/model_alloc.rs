@@ -7,7 +7,9 @@
 //! own inference test bounds it the same way: 2 per matmul, matmuls = layers × members × row
 //! chunks (at most one chunk per thread).
 
-mod model_common;
+#[path = "it/common/mod.rs"]
+mod common;
+use common::model as model_common;
 
 use loop_rl::model::{DynamicsModel, Members};
 use model_common::small_config;

@@ -3,7 +3,9 @@
 //! nothing themselves, so every allocation counted would be the planner's. Only this thread's
 //! allocations are counted (the test harness allocates on its own threads meanwhile).
 
-mod plan_common;
+#[path = "it/common/mod.rs"]
+mod common;
+use common::plan as plan_common;
 
 use loop_envs::NeverTerminal;
 use loop_nn::{Device, TanhGaussian, TwinQ};

@@ -5,7 +5,7 @@
 //! have the same bits at every step.
 #![cfg(feature = "mujoco")]
 
-mod common;
+use crate::common;
 
 use loop_envs::Env;
 use loop_envs::make;

@@ -1,8 +1,7 @@
 //! The fused CPU kernels agree with candle's generic ops in values and gradients.
 
-mod common;
+use crate::common::*;
 use candle_core::{Device, Tensor, Var};
-use common::*;
 use loop_nn::{Activation, EnsembleMlp, Mlp, TanhGaussian, TwinQ, init_rng};
 
 const ACTS: [Activation; 4] = [

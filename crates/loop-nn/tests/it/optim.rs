@@ -1,8 +1,7 @@
 //! Adam (against a direct f64 implementation), weight-decay groups, polyak targets.
 
-mod common;
+use crate::common::*;
 use candle_core::{Device, Tensor, Var};
-use common::*;
 use loop_nn::{Adam, AdamConfig, ParamGroup, TwinQ, init_rng};
 
 /// Direct Adam in f64 (PyTorch's formulas).

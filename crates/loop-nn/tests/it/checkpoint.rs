@@ -1,8 +1,7 @@
 //! safetensors round trips and clear mismatch errors.
 
-mod common;
+use crate::common::*;
 use candle_core::Device;
-use common::*;
 use loop_nn::{
     Activation, EnsembleMlp, Error, LogVarBounds, Mlp, Params, TanhGaussian, TwinQ, init_rng,
 };

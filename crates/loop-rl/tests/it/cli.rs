@@ -1,11 +1,11 @@
 //! The `loop-rl` binary end to end: env list, rollout against Gymnasium's reference data, training
 //! runs and their determinism, and every bad-input path (one-line errors, no panics).
 
-mod common;
+use crate::common;
 
 use std::path::{Path, PathBuf};
 
-use common::seeded_metrics;
+use crate::common::seeded_metrics;
 use std::process::{Command, Output};
 
 use ndarray::{Array1, Array2, array};

@@ -10,7 +10,7 @@ use std::process::{Command, Output};
 
 use ndarray::{Array1, Array2};
 
-mod model_common;
+use crate::common::model as model_common;
 
 fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_loop-rl"))

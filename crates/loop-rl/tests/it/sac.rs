@@ -1,7 +1,7 @@
 //! SAC learns, and a resumed SAC run reproduces the uninterrupted one (networks, optimisers,
 //! random streams and replay buffer restored).
 
-mod common;
+use crate::common;
 
 use std::sync::atomic::AtomicBool;
 

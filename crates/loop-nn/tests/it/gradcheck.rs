@@ -1,8 +1,7 @@
 //! Finite-difference gradient checks of the fused kernels (and the generic path).
 
-mod common;
+use crate::common::*;
 use candle_core::{Device, Tensor, Var};
-use common::*;
 use loop_nn::{Activation, EnsembleMlp, LogVarBounds, Mlp, TanhGaussian, gaussian_nll, init_rng};
 
 /// Central differences of `loss` w.r.t. a few entries of `v`, against autograd.

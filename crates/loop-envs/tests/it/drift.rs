@@ -8,7 +8,7 @@
 //! integrator takes the same steps, since a different step sequence would differ by about its
 //! tolerance, 1e-3.
 
-mod common;
+use crate::common;
 
 use loop_envs::make;
 use loop_envs::native::drift::{EPS, ID, ID_LOOP, MAX_EPISODE_STEPS};

@@ -3,15 +3,14 @@
 //! §2.3 default): accuracy against "no change", calibration of the predicted variances, fused
 //! against generic paths, determinism, warm start, restore-best, save/load and bad input.
 
-mod model_common;
 
+use crate::common::model::{random_transitions, small_config};
 use loop_nn::{Device, Tensor, force_generic};
 use loop_rl::Seeds;
 use loop_rl::buffer::TransitionData;
 use loop_rl::config::ModelConfig;
 use loop_rl::model::cli::one_step_mse;
 use loop_rl::model::{DynamicsModel, FitReport, FitStop, Members};
-use model_common::{random_transitions, small_config};
 use rand::SeedableRng;
 use rand_pcg::Pcg64;
 

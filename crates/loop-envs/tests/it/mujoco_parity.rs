@@ -6,7 +6,7 @@
 //! or 45 (Humanoid) observation values and the same rewards.
 #![cfg(feature = "mujoco")]
 
-mod common;
+use crate::common;
 
 use loop_envs::make;
 use ndarray::{Array1, Array2};

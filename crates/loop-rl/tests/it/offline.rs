@@ -4,13 +4,12 @@
 //! resume to the uninterrupted runs' metrics, `offline sweep` and `offline table` read the runs,
 //! and bad input is a one-line error.
 
-mod common;
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::sync::OnceLock;
 
-use common::{metrics, seeded_metrics};
+use crate::common::{metrics, seeded_metrics};
 
 fn run(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_loop-rl"))

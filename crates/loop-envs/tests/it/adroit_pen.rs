@@ -5,7 +5,7 @@
 //! pen drops, AdroitHandPen-v1 never.
 #![cfg(feature = "mujoco")]
 
-mod common;
+use crate::common;
 
 use loop_envs::Env;
 use loop_envs::make;

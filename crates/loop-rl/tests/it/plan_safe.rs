@@ -2,12 +2,11 @@
 //! keeping out of a hazard that the reward leads into, and its fallback to minimising cost when
 //! too few candidates are safe.
 
-mod plan_common;
 
+use crate::common::plan::{ConstActor, Constant, Linear, Quadratic};
 use loop_envs::TaskFns;
 use loop_rl::config::{PlannerConfig, SafeConfig, TerminalQ};
 use loop_rl::plan::{CostRollout, PlanInputs, Planner, Scorer};
-use plan_common::{ConstActor, Constant, Linear, Quadratic};
 use rand::SeedableRng;
 use rand_pcg::Pcg64;
 

@@ -2,9 +2,8 @@
 //! quick: what each logs, that the planner really acts, and that an interrupted run resumes to
 //! the uninterrupted one's metrics.
 
-mod common;
 
-use common::{full_and_resumed, train_to_end};
+use crate::common::{full_and_resumed, train_to_end};
 use loop_rl::{Config, ConfigBuilder};
 
 /// Pendulum with small networks: random actions to step 150, model fits every 100 steps.

@@ -3,7 +3,7 @@
 //! start, one writer per run directory, checkpoints that belong to their run, non-finite and
 //! out-of-range values rejected naming the key, conflicting options, one-line errors.
 
-mod common;
+use crate::common;
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};

@@ -1,11 +1,10 @@
 //! ARC, CEM and MPPI on toy problems with known optima, and the scorer's exact arithmetic.
 
-mod plan_common;
 
+use crate::common::plan::{ConstActor, Constant, GainActor, Linear, Quadratic};
 use loop_envs::{NeverTerminal, TaskFns};
 use loop_rl::config::{PlannerConfig, PlannerKind, TerminalQ, TrainAction};
 use loop_rl::plan::{PlanInputs, Planner, Scorer, ZeroValue};
-use plan_common::{ConstActor, Constant, GainActor, Linear, Quadratic};
 use rand::SeedableRng;
 use rand_pcg::Pcg64;
 

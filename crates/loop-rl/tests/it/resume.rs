@@ -1,11 +1,10 @@
 //! Interrupting a run and resuming it from its checkpoint gives the same metrics as a run that was
 //! never interrupted (wall-clock columns aside).
 
-mod common;
 
 use std::sync::atomic::AtomicBool;
 
-use common::{StopAt, seeded_metrics};
+use crate::common::{StopAt, seeded_metrics};
 use loop_rl::agents;
 use loop_rl::train::{Resume, RunDir, build_env, checkpoint, train_online};
 use loop_rl::{Config, ConfigBuilder};

@@ -1,7 +1,7 @@
 //! Golden runs: short seeded runs of every learner through `loop-rl train`, whose metrics.csv
 //! (wall-clock columns aside) must equal the files in `tests/golden/` bit for bit. They were
 //! recorded before the structure redesign (issue 22) and prove that a refactor changes nothing a
-//! run computes. `LOOP_RL_BLESS_GOLDEN=1 cargo test --test golden` rewrites them, for a change
+//! run computes. `LOOP_RL_BLESS_GOLDEN=1 cargo test -p loop-rl --test it golden` rewrites them, for a change
 //! that is meant to alter results (say so in its commit).
 //!
 //! Float bits can depend on the CPU's vector width (the matmul crate picks its kernels at run

@@ -2,9 +2,8 @@
 //! networks: the cost metrics of the task and of safeARC, and an exact resume mid-episode (the
 //! episode cost included).
 
-mod common;
 
-use common::{full_and_resumed, train_to_end};
+use crate::common::{full_and_resumed, train_to_end};
 use loop_rl::{Config, ConfigBuilder};
 
 /// SafetyPointGoal1 (ego obs, action repeat 5; 200-step episodes) with small networks: random

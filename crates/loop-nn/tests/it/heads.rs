@@ -1,8 +1,7 @@
 //! The actor head, the log-variance bounds and the Gaussian NLL against direct computations.
 
-mod common;
+use crate::common::*;
 use candle_core::{Device, Tensor};
-use common::*;
 use loop_nn::{LogVarBounds, TanhGaussian, gaussian_nll, init_rng};
 
 fn softplus(x: f64) -> f64 {

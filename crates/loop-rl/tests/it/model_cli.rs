@@ -1,14 +1,13 @@
 //! `loop-rl model fit` / `model eval` as library calls, on a small random-action Pendulum-v1
 //! file with the small test configuration (4 members, 3 elites, 2 × 64, at most 60 epochs).
 
-mod model_common;
 
+use crate::common::model::{random_transitions, small_config};
 use loop_rl::buffer::TransitionData;
 use loop_rl::config::Config;
 use loop_rl::io::Npz;
 use loop_rl::model::DynamicsModel;
 use loop_rl::model::cli::{eval_command, fit_command, open_loop_mse};
-use model_common::{random_transitions, small_config};
 use ndarray::{Array1, Array2};
 
 fn config() -> Config {
