@@ -13,12 +13,38 @@ use std::sync::Arc;
 use loop_envs::TaskFns;
 use rand::Rng;
 
-use crate::agents::PlanningPrior;
 use crate::buffer::Transitions;
 use crate::config::TerminalQ;
 use crate::error::{Error, Result};
 use crate::model::{DynamicsModel, FitReport, ModelDynamics, PredictWorkspace};
 use crate::plan::{Actor, PlanInputs, PlanStats, Planner, Value};
+
+/// A learner that can serve as ARC's actor prior and terminal value (SAC, CRR, PLAS).
+pub trait PlanningPrior {
+    /// The deterministic policy on a batch, `obs` `[rows, obs_dim]` → `out` `[rows, act_dim]`.
+    fn policy_batch(&mut self, obs: &[f32], rows: usize, out: &mut [f32]) -> Result<()>;
+    /// One sample of the stochastic policy per row, noise from `rng` (safeARC's stochastic
+    /// candidates); a deterministic policy returns [`PlanningPrior::policy_batch`]'s action.
+    fn sample_batch(
+        &mut self,
+        obs: &[f32],
+        rows: usize,
+        rng: &mut dyn rand::RngCore,
+        out: &mut [f32],
+    ) -> Result<()> {
+        let _ = rng;
+        self.policy_batch(obs, rows, out)
+    }
+    /// The critic on a batch, combined as `which` says.
+    fn q_batch(
+        &mut self,
+        obs: &[f32],
+        actions: &[f32],
+        rows: usize,
+        which: TerminalQ,
+        out: &mut [f32],
+    ) -> Result<()>;
+}
 
 /// Which of the two planners a call uses: training keeps its own warm start and noise apart
 /// from evaluation's, so evaluating does not change what training does.

@@ -15,12 +15,13 @@ use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 
 use super::blocks::{BatchTensors, twin_td_step};
-use super::{Learner, OfflineLearner, PlanningPrior, finite_loss};
+use super::parts::{Part, load_parts, save_parts};
+use super::{Learner, OfflineLearner, finite_loss};
 use crate::buffer::Batch;
 use crate::buffer::TransitionData;
 use crate::config::{CrrConfig, CrrWeight, TerminalQ};
 use crate::error::{Error, Result};
-use crate::io::{read_json, write_json};
+use crate::model_planner::PlanningPrior;
 use crate::plan::{
     Actor as _, ActorWorkspace, CriticValue, CriticWorkspace, DeterministicActor, Value as _,
 };
@@ -164,6 +165,16 @@ impl CrrAgent {
         &self.critics
     }
 
+    /// The checkpoint.
+    fn parts(&mut self) -> Vec<Part<'_>> {
+        vec![
+            Part::Params("crr.safetensors", self.params()),
+            Part::Optimiser("crr_actor_adam.safetensors", &mut self.actor_opt),
+            Part::Optimiser("crr_critic_adam.safetensors", &mut self.critic_opt),
+            Part::Json("crr_state.json", &mut self.state),
+        ]
+    }
+
     fn params(&self) -> Params {
         let mut p = self.actor.params().prefixed("actor");
         p.extend_prefixed("critics", &self.critics.params());
@@ -214,23 +225,12 @@ impl Learner for CrrAgent {
         row
     }
 
-    fn save(&self, dir: &Path, _with_buffer: bool) -> Result<()> {
-        self.params().save(dir.join("crr.safetensors"))?;
-        self.actor_opt
-            .save(dir.join("crr_actor_adam.safetensors"))?;
-        self.critic_opt
-            .save(dir.join("crr_critic_adam.safetensors"))?;
-        write_json(&dir.join("crr_state.json"), &self.state)
+    fn save(&mut self, dir: &Path, _with_buffer: bool) -> Result<()> {
+        save_parts(dir, self.parts())
     }
 
     fn load(&mut self, dir: &Path, _with_buffer: bool) -> Result<()> {
-        self.params().load(dir.join("crr.safetensors"))?;
-        self.actor_opt
-            .load(dir.join("crr_actor_adam.safetensors"))?;
-        self.critic_opt
-            .load(dir.join("crr_critic_adam.safetensors"))?;
-        self.state = read_json(&dir.join("crr_state.json"))?;
-        Ok(())
+        load_parts(dir, self.parts())
     }
 }
 

@@ -15,13 +15,13 @@ use loop_envs::TaskFns;
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 
-use super::{Learner, OfflineBase, OfflineLearner, PlanningPrior};
+use super::{Learner, OfflineBase, OfflineLearner};
 use crate::buffer::TransitionData;
 use crate::config::{Config, PlannerConfig};
 use crate::error::{Error, Result};
 use crate::io::{read_json, write_json};
 use crate::model::DynamicsModel;
-use crate::model_planner::{ModelPlanner, PlanFor, PriorPlan};
+use crate::model_planner::{ModelPlanner, PlanFor, PlanningPrior, PriorPlan};
 use crate::plan::Planner;
 use crate::report::Row;
 use crate::seeding::Seeds;
@@ -217,7 +217,7 @@ impl Learner for LoopOfflineAgent {
         row
     }
 
-    fn save(&self, dir: &Path, with_buffer: bool) -> Result<()> {
+    fn save(&mut self, dir: &Path, with_buffer: bool) -> Result<()> {
         self.base.save(dir, with_buffer)?;
         self.core.save_model(&dir.join("model"))?;
         write_json(&dir.join("loop_offline_state.json"), &self.state)

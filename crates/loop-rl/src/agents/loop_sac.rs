@@ -24,14 +24,14 @@ use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 
 use super::sac::SacAgent;
-use super::{Learner, OnlineLearner, PlanningPrior};
+use super::{Learner, OnlineLearner};
 use crate::buffer::Transition;
 use crate::buffer::Transitions;
 use crate::config::{Config, PlannerConfig, PlannerKind};
 use crate::error::{Error, Result};
 use crate::io::{read_json, write_json};
 use crate::model::DynamicsModel;
-use crate::model_planner::{ModelPlanner, PlanFor, PriorPlan};
+use crate::model_planner::{ModelPlanner, PlanFor, PlanningPrior, PriorPlan};
 use crate::plan::{NoActor, PlanStats, Planner, ZeroValue};
 use crate::report::Row;
 use crate::seeding::Seeds;
@@ -347,7 +347,7 @@ impl Learner for LoopSacAgent {
         row
     }
 
-    fn save(&self, dir: &Path, with_buffer: bool) -> Result<()> {
+    fn save(&mut self, dir: &Path, with_buffer: bool) -> Result<()> {
         self.sac.save(dir, with_buffer)?;
         self.core.save_model(&dir.join("model"))?;
         let mut state = self.state.clone();

@@ -1,11 +1,12 @@
 //! The learners. Each implements [`Learner`] and [`OnlineLearner`] or [`OfflineLearner`]; the
 //! loops in `train::online` and `train::offline` are the same for all of them. SAC, CRR and PLAS
-//! also implement [`PlanningPrior`]: LOOP plans with their actor and critic.
+//! also implement [`crate::model_planner::PlanningPrior`]: LOOP plans with their actor and critic.
 
 mod blocks;
 pub mod crr;
 pub mod loop_offline;
 pub mod loop_sac;
+mod parts;
 pub mod plas;
 pub mod ppo_lag;
 pub mod random;
@@ -24,6 +25,7 @@ use std::path::Path;
 use crate::buffer::Transition;
 use crate::config::{Algo, Config};
 use crate::error::{Error, Result};
+use crate::model_planner::PlanningPrior;
 use crate::report::Row;
 use crate::seeding::Seeds;
 use loop_envs::Env;
@@ -183,7 +185,7 @@ pub trait Learner {
 
     /// Writes everything needed to continue training into `dir` (networks, optimiser moments,
     /// random streams; the replay buffer when `with_buffer` and the learner has one).
-    fn save(&self, dir: &Path, with_buffer: bool) -> Result<()>;
+    fn save(&mut self, dir: &Path, with_buffer: bool) -> Result<()>;
 
     /// Restores what [`Learner::save`] wrote.
     fn load(&mut self, dir: &Path, with_buffer: bool) -> Result<()>;
@@ -223,33 +225,6 @@ pub trait OfflineLearner: Learner {
     }
     /// One gradient step on a minibatch of `data`.
     fn update(&mut self, data: &crate::buffer::TransitionData) -> Result<()>;
-}
-
-/// A learner that can serve as ARC's actor prior and terminal value (SAC, CRR, PLAS).
-pub trait PlanningPrior {
-    /// The deterministic policy on a batch, `obs` `[rows, obs_dim]` → `out` `[rows, act_dim]`.
-    fn policy_batch(&mut self, obs: &[f32], rows: usize, out: &mut [f32]) -> Result<()>;
-    /// One sample of the stochastic policy per row, noise from `rng` (safeARC's stochastic
-    /// candidates); a deterministic policy returns [`PlanningPrior::policy_batch`]'s action.
-    fn sample_batch(
-        &mut self,
-        obs: &[f32],
-        rows: usize,
-        rng: &mut dyn rand::RngCore,
-        out: &mut [f32],
-    ) -> Result<()> {
-        let _ = rng;
-        self.policy_batch(obs, rows, out)
-    }
-    /// The critic on a batch, combined as `which` says.
-    fn q_batch(
-        &mut self,
-        obs: &[f32],
-        actions: &[f32],
-        rows: usize,
-        which: crate::config::TerminalQ,
-        out: &mut [f32],
-    ) -> Result<()>;
 }
 
 /// An offline learner that LOOP offline plans on.

@@ -23,12 +23,13 @@ use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 
 use super::blocks::{BatchTensors, twin_td_step};
-use super::{Learner, OfflineLearner, PlanningPrior, finite_loss};
+use super::parts::{Part, load_parts, save_parts};
+use super::{Learner, OfflineLearner, finite_loss};
 use crate::buffer::Batch;
 use crate::buffer::TransitionData;
 use crate::config::{PlasConfig, TerminalQ};
 use crate::error::{Error, Result};
-use crate::io::{read_json, write_json};
+use crate::model_planner::PlanningPrior;
 use crate::plan::{CriticValue, CriticWorkspace, Value as _};
 use crate::report::Row;
 use crate::seeding::Seeds;
@@ -202,6 +203,17 @@ impl PlasAgent {
             critic_ws: CriticWorkspace::default(),
             obs32: vec![0.0; obs_dim],
         })
+    }
+
+    /// The checkpoint.
+    fn parts(&mut self) -> Vec<Part<'_>> {
+        vec![
+            Part::Params("plas.safetensors", self.params()),
+            Part::Optimiser("plas_vae_adam.safetensors", &mut self.vae_opt),
+            Part::Optimiser("plas_actor_adam.safetensors", &mut self.actor_opt),
+            Part::Optimiser("plas_critic_adam.safetensors", &mut self.critic_opt),
+            Part::Json("plas_state.json", &mut self.state),
+        ]
     }
 
     fn params(&self) -> Params {
@@ -396,29 +408,12 @@ impl Learner for PlasAgent {
         row
     }
 
-    fn save(&self, dir: &Path, _with_buffer: bool) -> Result<()> {
-        self.params().save(dir.join("plas.safetensors"))?;
-        for (opt, name) in [
-            (&self.vae_opt, "plas_vae_adam"),
-            (&self.actor_opt, "plas_actor_adam"),
-            (&self.critic_opt, "plas_critic_adam"),
-        ] {
-            opt.save(dir.join(format!("{name}.safetensors")))?;
-        }
-        write_json(&dir.join("plas_state.json"), &self.state)
+    fn save(&mut self, dir: &Path, _with_buffer: bool) -> Result<()> {
+        save_parts(dir, self.parts())
     }
 
     fn load(&mut self, dir: &Path, _with_buffer: bool) -> Result<()> {
-        self.params().load(dir.join("plas.safetensors"))?;
-        for (opt, name) in [
-            (&mut self.vae_opt, "plas_vae_adam"),
-            (&mut self.actor_opt, "plas_actor_adam"),
-            (&mut self.critic_opt, "plas_critic_adam"),
-        ] {
-            opt.load(dir.join(format!("{name}.safetensors")))?;
-        }
-        self.state = read_json(&dir.join("plas_state.json"))?;
-        Ok(())
+        load_parts(dir, self.parts())
     }
 }
 

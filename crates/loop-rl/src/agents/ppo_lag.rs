@@ -21,11 +21,11 @@ use rand_distr::{Distribution, StandardNormal};
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 
+use super::parts::{Part, load_parts, save_parts};
 use super::{Learner, OnlineLearner, finite_loss};
 use crate::buffer::{Rollout, SegmentEnd, Transition, gae};
 use crate::config::PpoLagConfig;
 use crate::error::{Error, Result};
-use crate::io::{read_json, write_json};
 use crate::normalise::RunningNormaliser;
 use crate::report::Row;
 use crate::seeding::Seeds;
@@ -59,13 +59,6 @@ struct PpoState {
 }
 
 /// The checkpoint files of the actor's, both critics' and λ's Adam states, in that order.
-const OPTIMISER_FILES: [&str; 4] = [
-    "ppo_actor_adam.safetensors",
-    "ppo_value_adam.safetensors",
-    "ppo_cost_value_adam.safetensors",
-    "ppo_lagrange_adam.safetensors",
-];
-
 pub struct PpoLagAgent {
     cfg: PpoLagConfig,
     /// Epochs in the whole run (`run.steps / steps_per_epoch`): the actor's learning rate falls
@@ -384,6 +377,19 @@ impl PpoLagAgent {
         Ok(())
     }
 
+    /// The checkpoint. The unfinished epoch is part of the state, saved with or without a
+    /// buffer.
+    fn parts(&mut self) -> Vec<Part<'_>> {
+        vec![
+            Part::Params("ppo_lag.safetensors", self.params()),
+            Part::Optimiser("ppo_actor_adam.safetensors", &mut self.actor_opt),
+            Part::Optimiser("ppo_value_adam.safetensors", &mut self.value_opt),
+            Part::Optimiser("ppo_cost_value_adam.safetensors", &mut self.cost_value_opt),
+            Part::Optimiser("ppo_lagrange_adam.safetensors", &mut self.lagrange_opt),
+            Part::Json("ppo_lag_state.json", &mut self.state),
+        ]
+    }
+
     fn params(&self) -> Params {
         let mut p = self.actor.params().prefixed("actor");
         p.extend_prefixed("value", &self.value.params());
@@ -476,33 +482,12 @@ impl Learner for PpoLagAgent {
         row
     }
 
-    /// The unfinished epoch is part of the agent's state, saved with or without a buffer.
-    fn save(&self, dir: &Path, _with_buffer: bool) -> Result<()> {
-        self.params().save(dir.join("ppo_lag.safetensors"))?;
-        let opts = [
-            &self.actor_opt,
-            &self.value_opt,
-            &self.cost_value_opt,
-            &self.lagrange_opt,
-        ];
-        for (name, opt) in OPTIMISER_FILES.iter().zip(opts) {
-            opt.save(dir.join(name))?;
-        }
-        write_json(&dir.join("ppo_lag_state.json"), &self.state)
+    fn save(&mut self, dir: &Path, _with_buffer: bool) -> Result<()> {
+        save_parts(dir, self.parts())
     }
 
     fn load(&mut self, dir: &Path, _with_buffer: bool) -> Result<()> {
-        self.params().load(dir.join("ppo_lag.safetensors"))?;
-        let opts = [
-            &mut self.actor_opt,
-            &mut self.value_opt,
-            &mut self.cost_value_opt,
-            &mut self.lagrange_opt,
-        ];
-        for (name, opt) in OPTIMISER_FILES.iter().zip(opts) {
-            opt.load(dir.join(name))?;
-        }
-        self.state = read_json(&dir.join("ppo_lag_state.json"))?;
+        load_parts(dir, self.parts())?;
         self.sync_with_epoch()
     }
 }

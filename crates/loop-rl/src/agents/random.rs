@@ -6,10 +6,10 @@ use std::path::Path;
 use rand::Rng;
 use rand_pcg::Pcg64;
 
+use super::parts::{Part, load_parts, save_parts};
 use super::{Learner, OnlineLearner};
 use crate::buffer::Transition;
 use crate::error::Result;
-use crate::io::{read_json, write_json};
 use crate::report::Row;
 use loop_envs::BoxSpace;
 
@@ -47,13 +47,12 @@ impl Learner for RandomAgent {
         Row::new()
     }
 
-    fn save(&self, dir: &Path, _with_buffer: bool) -> Result<()> {
-        write_json(&dir.join("random_agent.json"), &self.rng)
+    fn save(&mut self, dir: &Path, _with_buffer: bool) -> Result<()> {
+        save_parts(dir, vec![Part::Json("random_agent.json", &mut self.rng)])
     }
 
     fn load(&mut self, dir: &Path, _with_buffer: bool) -> Result<()> {
-        self.rng = read_json(&dir.join("random_agent.json"))?;
-        Ok(())
+        load_parts(dir, vec![Part::Json("random_agent.json", &mut self.rng)])
     }
 }
 

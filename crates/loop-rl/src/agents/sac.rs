@@ -15,12 +15,13 @@ use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 
 use super::blocks::{BatchTensors, twin_td_step};
-use super::{Learner, OnlineLearner, PlanningPrior, finite_loss};
+use super::parts::{Part, load_parts, save_parts};
+use super::{Learner, OnlineLearner, finite_loss};
 use crate::buffer::Transition;
 use crate::buffer::{Batch, ReplayBuffer};
 use crate::config::{SacConfig, TerminalQ};
 use crate::error::Result;
-use crate::io::{read_json, write_json};
+use crate::model_planner::PlanningPrior;
 use crate::plan::{
     Actor as _, ActorWorkspace, CriticValue, CriticWorkspace, DeterministicActor, Value as _,
 };
@@ -248,6 +249,17 @@ impl SacAgent {
         Ok(())
     }
 
+    /// The checkpoint (the replay buffer aside).
+    fn parts(&mut self) -> Vec<Part<'_>> {
+        vec![
+            Part::Params("sac.safetensors", self.params()),
+            Part::Optimiser("sac_actor_adam.safetensors", &mut self.actor_opt),
+            Part::Optimiser("sac_critic_adam.safetensors", &mut self.critic_opt),
+            Part::Optimiser("sac_alpha_adam.safetensors", &mut self.alpha_opt),
+            Part::Json("sac_state.json", &mut self.state),
+        ]
+    }
+
     fn params(&self) -> Params {
         let mut p = self.actor.params().prefixed("actor");
         p.extend_prefixed("critics", &self.critics.params());
@@ -284,15 +296,8 @@ impl Learner for SacAgent {
         row
     }
 
-    fn save(&self, dir: &Path, with_buffer: bool) -> Result<()> {
-        self.params().save(dir.join("sac.safetensors"))?;
-        self.actor_opt
-            .save(dir.join("sac_actor_adam.safetensors"))?;
-        self.critic_opt
-            .save(dir.join("sac_critic_adam.safetensors"))?;
-        self.alpha_opt
-            .save(dir.join("sac_alpha_adam.safetensors"))?;
-        write_json(&dir.join("sac_state.json"), &self.state)?;
+    fn save(&mut self, dir: &Path, with_buffer: bool) -> Result<()> {
+        save_parts(dir, self.parts())?;
         if with_buffer {
             self.buffer.save(&dir.join("replay.npz"))?;
         }
@@ -300,14 +305,7 @@ impl Learner for SacAgent {
     }
 
     fn load(&mut self, dir: &Path, with_buffer: bool) -> Result<()> {
-        self.params().load(dir.join("sac.safetensors"))?;
-        self.actor_opt
-            .load(dir.join("sac_actor_adam.safetensors"))?;
-        self.critic_opt
-            .load(dir.join("sac_critic_adam.safetensors"))?;
-        self.alpha_opt
-            .load(dir.join("sac_alpha_adam.safetensors"))?;
-        self.state = read_json(&dir.join("sac_state.json"))?;
+        load_parts(dir, self.parts())?;
         if with_buffer {
             self.buffer.load(&dir.join("replay.npz"))?;
         }

@@ -121,7 +121,7 @@ pub fn train_offline(
         final_eval_std: None,
         checkpoint: None,
     };
-    let save = |state: &mut LoopState, agent: &dyn OfflineLearner, metrics: &MetricsWriter| {
+    let save = |state: &mut LoopState, agent: &mut dyn OfflineLearner, metrics: &MetricsWriter| {
         state.metrics_rows = metrics.rows();
         state.wall_s = wall_before + start.elapsed().as_secs_f64();
         run.write_checkpoint(state, |dir| agent.save(dir, true))

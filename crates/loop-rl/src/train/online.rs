@@ -168,7 +168,7 @@ pub fn train_online(
         final_eval_std: None,
         checkpoint: None,
     };
-    let save = |state: &mut LoopState, agent: &dyn OnlineLearner, metrics: &MetricsWriter| {
+    let save = |state: &mut LoopState, agent: &mut dyn OnlineLearner, metrics: &MetricsWriter| {
         state.metrics_rows = metrics.rows();
         state.wall_s = wall_before + start.elapsed().as_secs_f64();
         run.write_checkpoint(state, |dir| agent.save(dir, true))

@@ -2,7 +2,6 @@
 //! quick: what each logs, that the planner really acts, and that an interrupted run resumes to
 //! the uninterrupted one's metrics.
 
-
 use crate::common::{full_and_resumed, train_to_end};
 use loop_rl::{Config, ConfigBuilder};
 

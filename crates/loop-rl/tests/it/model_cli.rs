@@ -1,7 +1,6 @@
 //! `loop-rl model fit` / `model eval` as library calls, on a small random-action Pendulum-v1
 //! file with the small test configuration (4 members, 3 elites, 2 × 64, at most 60 epochs).
 
-
 use crate::common::model::{random_transitions, small_config};
 use loop_rl::buffer::TransitionData;
 use loop_rl::config::Config;

@@ -3,7 +3,6 @@
 //! §2.3 default): accuracy against "no change", calibration of the predicted variances, fused
 //! against generic paths, determinism, warm start, restore-best, save/load and bad input.
 
-
 use crate::common::model::{random_transitions, small_config};
 use loop_nn::{Device, Tensor, force_generic};
 use loop_rl::Seeds;

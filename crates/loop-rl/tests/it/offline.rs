@@ -4,7 +4,6 @@
 //! resume to the uninterrupted runs' metrics, `offline sweep` and `offline table` read the runs,
 //! and bad input is a one-line error.
 
-
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::sync::OnceLock;

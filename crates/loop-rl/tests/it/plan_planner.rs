@@ -1,6 +1,5 @@
 //! ARC, CEM and MPPI on toy problems with known optima, and the scorer's exact arithmetic.
 
-
 use crate::common::plan::{ConstActor, Constant, GainActor, Linear, Quadratic};
 use loop_envs::{NeverTerminal, TaskFns};
 use loop_rl::config::{PlannerConfig, PlannerKind, TerminalQ, TrainAction};

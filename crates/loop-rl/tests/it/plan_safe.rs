@@ -2,7 +2,6 @@
 //! keeping out of a hazard that the reward leads into, and its fallback to minimising cost when
 //! too few candidates are safe.
 
-
 use crate::common::plan::{ConstActor, Constant, Linear, Quadratic};
 use loop_envs::TaskFns;
 use loop_rl::config::{PlannerConfig, SafeConfig, TerminalQ};

@@ -2,7 +2,6 @@
 //! that reward for cost when the cost limit binds, and it logs and resumes exactly through the
 //! online loop on a safety task.
 
-
 use crate::common::{full_and_resumed, train_to_end};
 use loop_envs::BoxSpace;
 use loop_rl::agents::{Learner, OnlineLearner, PpoLagAgent};

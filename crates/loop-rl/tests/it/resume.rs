@@ -1,7 +1,6 @@
 //! Interrupting a run and resuming it from its checkpoint gives the same metrics as a run that was
 //! never interrupted (wall-clock columns aside).
 
-
 use std::sync::atomic::AtomicBool;
 
 use crate::common::{StopAt, seeded_metrics};

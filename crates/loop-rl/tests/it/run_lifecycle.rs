@@ -808,7 +808,7 @@ impl loop_rl::agents::Learner for DivergeAt {
         self.inner.take_metrics()
     }
 
-    fn save(&self, dir: &Path, with_buffer: bool) -> loop_rl::Result<()> {
+    fn save(&mut self, dir: &Path, with_buffer: bool) -> loop_rl::Result<()> {
         self.inner.save(dir, with_buffer)
     }
 

@@ -2,7 +2,6 @@
 //! networks: the cost metrics of the task and of safeARC, and an exact resume mid-episode (the
 //! episode cost included).
 
-
 use crate::common::{full_and_resumed, train_to_end};
 use loop_rl::{Config, ConfigBuilder};
 

@@ -46,7 +46,7 @@ impl Learner for StopAt<'_> {
     fn take_metrics(&mut self) -> Row {
         self.inner.take_metrics()
     }
-    fn save(&self, dir: &Path, with_buffer: bool) -> loop_rl::Result<()> {
+    fn save(&mut self, dir: &Path, with_buffer: bool) -> loop_rl::Result<()> {
         self.inner.save(dir, with_buffer)
     }
     fn load(&mut self, dir: &Path, with_buffer: bool) -> loop_rl::Result<()> {
