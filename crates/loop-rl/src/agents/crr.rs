@@ -16,7 +16,7 @@ use serde::{Deserialize, Serialize};
 
 use super::blocks::{BatchTensors, twin_td_step};
 use super::parts::{Part, load_parts, save_parts};
-use super::{Learner, OfflineLearner, finite_loss};
+use super::{Learner, MetricSink, OfflineLearner, finite_loss};
 use crate::buffer::Batch;
 use crate::buffer::TransitionData;
 use crate::config::{CrrConfig, CrrWeight, TerminalQ};
@@ -25,7 +25,6 @@ use crate::model_planner::PlanningPrior;
 use crate::plan::{
     Actor as _, ActorWorkspace, CriticValue, CriticWorkspace, DeterministicActor, Value as _,
 };
-use crate::report::Row;
 use crate::seeding::Seeds;
 
 /// The CRR weight of each advantage.
@@ -183,18 +182,6 @@ impl CrrAgent {
 }
 
 impl Learner for CrrAgent {
-    fn metric_columns(&self) -> Vec<&'static str> {
-        vec![
-            "q_loss",
-            "pi_loss",
-            "q_mean",
-            "advantage_mean",
-            "weight_mean",
-            "advantage_positive",
-            "updates",
-        ]
-    }
-
     fn act_eval(&mut self, obs: &[f64], _new_episode: bool, action: &mut [f32]) -> Result<()> {
         for (d, s) in self.obs32.iter_mut().zip(obs) {
             *d = *s as f32;
@@ -209,20 +196,20 @@ impl Learner for CrrAgent {
         Ok(())
     }
 
-    fn take_metrics(&mut self) -> Row {
-        let s = std::mem::take(&mut self.state.stats);
-        let mut row = Row::new();
-        row.set("updates", self.state.updates as f64);
-        if s.n > 0 {
-            let n = s.n as f64;
-            row.set("q_loss", s.q_loss / n)
-                .set("pi_loss", s.pi_loss / n)
-                .set("q_mean", s.q_mean / n)
-                .set("advantage_mean", s.advantage / n)
-                .set("weight_mean", s.weight / n)
-                .set("advantage_positive", s.positive / n);
-        }
-        row
+    fn report_metrics(&self, out: &mut MetricSink) {
+        let s = &self.state.stats;
+        let avg = |sum: f64| (s.n > 0).then(|| sum / s.n as f64);
+        out.put("q_loss", avg(s.q_loss))
+            .put("pi_loss", avg(s.pi_loss))
+            .put("q_mean", avg(s.q_mean))
+            .put("advantage_mean", avg(s.advantage))
+            .put("weight_mean", avg(s.weight))
+            .put("advantage_positive", avg(s.positive))
+            .put("updates", Some(self.state.updates as f64));
+    }
+
+    fn reset_metrics(&mut self) {
+        self.state.stats = Default::default();
     }
 
     fn save(&mut self, dir: &Path, _with_buffer: bool) -> Result<()> {

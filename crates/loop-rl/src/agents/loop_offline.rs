@@ -15,7 +15,7 @@ use loop_envs::TaskFns;
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 
-use super::{Learner, OfflineBase, OfflineLearner};
+use super::{Learner, MetricSink, OfflineBase, OfflineLearner};
 use crate::buffer::TransitionData;
 use crate::config::{Config, PlannerConfig};
 use crate::error::{Error, Result};
@@ -23,7 +23,6 @@ use crate::io::{read_json, write_json};
 use crate::model::DynamicsModel;
 use crate::model_planner::{ModelPlanner, PlanFor, PlanningPrior, PriorPlan};
 use crate::plan::Planner;
-use crate::report::Row;
 use crate::seeding::Seeds;
 
 /// Sums over the planned evaluation steps since the last metrics row.
@@ -123,19 +122,6 @@ impl LoopOfflineAgent {
 }
 
 impl Learner for LoopOfflineAgent {
-    fn metric_columns(&self) -> Vec<&'static str> {
-        let mut c = self.base.metric_columns();
-        c.extend([
-            "model_holdout_mse",
-            "model_epochs",
-            "plan_ms",
-            "plan_ess",
-            "plan_best_return",
-            "actor_divergence",
-        ]);
-        c
-    }
-
     fn act_eval(&mut self, obs: &[f64], new_episode: bool, action: &mut [f32]) -> Result<()> {
         if !self.state.fitted {
             return Err(Error::Input(
@@ -198,23 +184,22 @@ impl Learner for LoopOfflineAgent {
         self.eval_rng = self.eval_rng_start.clone();
     }
 
-    fn take_metrics(&mut self) -> Row {
-        let s = std::mem::take(&mut self.state.stats);
-        let mut row = self.base.take_metrics();
-        if let Some(m) = self.state.holdout_mse {
-            row.set("model_holdout_mse", m);
-        }
-        if let Some(e) = self.state.epochs {
-            row.set("model_epochs", e as f64);
-        }
-        if s.planned > 0 {
-            let n = s.planned as f64;
-            row.set("plan_ms", s.plan_s / n * 1e3)
-                .set("plan_ess", s.ess / n)
-                .set("plan_best_return", s.best_return / n)
-                .set("actor_divergence", s.divergence / n);
-        }
-        row
+    fn report_metrics(&self, out: &mut MetricSink) {
+        self.base.report_metrics(out);
+        let st = &self.state;
+        let s = &st.stats;
+        let per_plan = |sum: f64| (s.planned > 0).then(|| sum / s.planned as f64);
+        out.put("model_holdout_mse", st.holdout_mse)
+            .put("model_epochs", st.epochs.map(|e| e as f64))
+            .put("plan_ms", per_plan(s.plan_s).map(|v| v * 1e3))
+            .put("plan_ess", per_plan(s.ess))
+            .put("plan_best_return", per_plan(s.best_return))
+            .put("actor_divergence", per_plan(s.divergence));
+    }
+
+    fn reset_metrics(&mut self) {
+        self.base.reset_metrics();
+        self.state.stats = Stats::default();
     }
 
     fn save(&mut self, dir: &Path, with_buffer: bool) -> Result<()> {

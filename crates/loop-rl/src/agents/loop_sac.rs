@@ -24,7 +24,7 @@ use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 
 use super::sac::SacAgent;
-use super::{Learner, OnlineLearner};
+use super::{Learner, MetricSink, OnlineLearner};
 use crate::buffer::Transition;
 use crate::buffer::Transitions;
 use crate::config::{Config, PlannerConfig, PlannerKind};
@@ -33,7 +33,6 @@ use crate::io::{read_json, write_json};
 use crate::model::DynamicsModel;
 use crate::model_planner::{ModelPlanner, PlanFor, PlanningPrior, PriorPlan};
 use crate::plan::{NoActor, PlanStats, Planner, ZeroValue};
-use crate::report::Row;
 use crate::seeding::Seeds;
 
 /// Which of the planning agents.
@@ -230,38 +229,6 @@ impl LoopSacAgent {
 }
 
 impl Learner for LoopSacAgent {
-    fn metric_columns(&self) -> Vec<&'static str> {
-        let mut c = if self.mode.learns_sac() {
-            self.sac.metric_columns()
-        } else {
-            Vec::new()
-        };
-        c.extend([
-            "model_holdout_mse",
-            "model_epochs",
-            "model_updates",
-            "model_fits",
-            "plan_ms",
-            "sac_ms",
-            "model_ms",
-        ]);
-        if self.mode != LoopMode::SacEvalLoop {
-            c.extend(["plan_best_return", "plan_ess"]);
-        }
-        if self.mode.plans_for_sac() {
-            c.push("actor_divergence");
-        }
-        if self.mode == LoopMode::SafeLoop {
-            c.extend([
-                "plan_cost",
-                "plan_safe_candidates",
-                "plan_unsafe_share",
-                "plan_iterations",
-            ]);
-        }
-        c
-    }
-
     fn extra_evaluations(&self) -> Vec<&'static str> {
         if self.mode.learns_sac() {
             vec!["eval_actor_return"]
@@ -307,44 +274,41 @@ impl Learner for LoopSacAgent {
         self.state.eval_rng = self.eval_rng_start.clone();
     }
 
-    fn take_metrics(&mut self) -> Row {
-        let s = std::mem::take(&mut self.state.stats);
-        let mut row = if self.mode.learns_sac() {
-            self.sac.take_metrics()
-        } else {
-            Row::new()
-        };
-        row.set("model_fits", self.state.fits as f64);
-        if let Some(m) = self.state.last_holdout_mse {
-            row.set("model_holdout_mse", m);
+    fn report_metrics(&self, out: &mut MetricSink) {
+        if self.mode.learns_sac() {
+            self.sac.report_metrics(out);
         }
-        if let Some(e) = self.state.last_epochs {
-            row.set("model_epochs", e as f64);
+        let st = &self.state;
+        let s = &st.stats;
+        let per_step_ms = |secs: f64| (s.steps > 0).then(|| secs / s.steps as f64 * 1e3);
+        let per_plan = |sum: f64| (s.planned > 0).then(|| sum / s.planned as f64);
+        out.put("model_holdout_mse", st.last_holdout_mse)
+            .put("model_epochs", st.last_epochs.map(|e| e as f64))
+            .put("model_updates", st.last_updates.map(|u| u as f64))
+            .put("model_fits", Some(st.fits as f64))
+            .put("plan_ms", per_step_ms(s.plan_s))
+            .put("sac_ms", per_step_ms(s.sac_s))
+            .put("model_ms", per_step_ms(s.model_s));
+        if self.mode != LoopMode::SacEvalLoop {
+            out.put("plan_best_return", per_plan(s.plan_best_return))
+                .put("plan_ess", per_plan(s.plan_ess));
         }
-        if let Some(u) = self.state.last_updates {
-            row.set("model_updates", u as f64);
+        if self.mode.plans_for_sac() {
+            out.put("actor_divergence", per_plan(s.divergence));
         }
-        if s.steps > 0 {
-            let per_step_ms = |secs: f64| secs / s.steps as f64 * 1e3;
-            row.set("plan_ms", per_step_ms(s.plan_s))
-                .set("sac_ms", per_step_ms(s.sac_s))
-                .set("model_ms", per_step_ms(s.model_s));
+        if self.mode == LoopMode::SafeLoop {
+            out.put("plan_cost", per_plan(s.plan_cost))
+                .put("plan_safe_candidates", per_plan(s.plan_safe))
+                .put("plan_unsafe_share", per_plan(s.plan_fallbacks as f64))
+                .put("plan_iterations", per_plan(s.plan_iterations as f64));
         }
-        if s.planned > 0 {
-            let n = s.planned as f64;
-            row.set("plan_best_return", s.plan_best_return / n)
-                .set("plan_ess", s.plan_ess / n);
-            if self.mode.plans_for_sac() {
-                row.set("actor_divergence", s.divergence / n);
-            }
-            if self.mode == LoopMode::SafeLoop {
-                row.set("plan_cost", s.plan_cost / n)
-                    .set("plan_safe_candidates", s.plan_safe / n)
-                    .set("plan_unsafe_share", s.plan_fallbacks as f64 / n)
-                    .set("plan_iterations", s.plan_iterations as f64 / n);
-            }
+    }
+
+    fn reset_metrics(&mut self) {
+        if self.mode.learns_sac() {
+            self.sac.reset_metrics();
         }
-        row
+        self.state.stats = Stats::default();
     }
 
     fn save(&mut self, dir: &Path, with_buffer: bool) -> Result<()> {

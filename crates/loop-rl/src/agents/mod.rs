@@ -143,12 +143,41 @@ pub fn build_loop_offline(config: &Config, env: &dyn Env) -> Result<LoopOfflineA
     )
 }
 
+/// Where a learner reports its metrics: each column once, with its value (`None`: nothing to
+/// report this time, e.g. no update since the last row, which leaves the cell empty).
+#[derive(Debug, Default)]
+pub struct MetricSink {
+    names: Vec<&'static str>,
+    row: Row,
+}
+
+impl MetricSink {
+    pub fn put(&mut self, column: &'static str, value: Option<f64>) -> &mut Self {
+        self.names.push(column);
+        if let Some(v) = value {
+            self.row.set(column, v);
+        }
+        self
+    }
+}
+
 /// What every learner has, online or offline: its metrics, its deterministic policy and the
 /// other policies it evaluates, and its checkpoint.
 pub trait Learner {
-    /// The columns this learner adds to `metrics.csv` (after the loop's own); every value
-    /// [`Learner::take_metrics`] returns is one of them.
-    fn metric_columns(&self) -> Vec<&'static str>;
+    /// Reports each metrics column this learner adds to `metrics.csv` (after the loop's own)
+    /// with its value since the last row: one declaration of the columns and their values.
+    fn report_metrics(&self, out: &mut MetricSink);
+
+    /// Starts the next metrics interval (clears the running sums [`Learner::report_metrics`]
+    /// averages).
+    fn reset_metrics(&mut self) {}
+
+    /// The columns of [`Learner::report_metrics`], in order.
+    fn metric_columns(&self) -> Vec<&'static str> {
+        let mut sink = MetricSink::default();
+        self.report_metrics(&mut sink);
+        sink.names
+    }
 
     /// The deterministic action for evaluation (on the loop's separate evaluation environment);
     /// `new_episode` says that `obs` is the first observation of an episode.
@@ -180,8 +209,14 @@ pub trait Learner {
     /// checkpoint) plans with the same noise.
     fn end_evaluation(&mut self) {}
 
-    /// The learner's metrics since the last call (averages of losses and the like).
-    fn take_metrics(&mut self) -> Row;
+    /// The learner's metrics since the last call (averages of losses and the like); the next
+    /// interval starts.
+    fn take_metrics(&mut self) -> Row {
+        let mut sink = MetricSink::default();
+        self.report_metrics(&mut sink);
+        self.reset_metrics();
+        sink.row
+    }
 
     /// Writes everything needed to continue training into `dir` (networks, optimiser moments,
     /// random streams; the replay buffer when `with_buffer` and the learner has one).

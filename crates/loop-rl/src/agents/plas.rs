@@ -24,14 +24,13 @@ use serde::{Deserialize, Serialize};
 
 use super::blocks::{BatchTensors, twin_td_step};
 use super::parts::{Part, load_parts, save_parts};
-use super::{Learner, OfflineLearner, finite_loss};
+use super::{Learner, MetricSink, OfflineLearner, finite_loss};
 use crate::buffer::Batch;
 use crate::buffer::TransitionData;
 use crate::config::{PlasConfig, TerminalQ};
 use crate::error::{Error, Result};
 use crate::model_planner::PlanningPrior;
 use crate::plan::{CriticValue, CriticWorkspace, Value as _};
-use crate::report::Row;
 use crate::seeding::Seeds;
 
 #[derive(Debug, Clone, Default, Serialize, Deserialize)]
@@ -365,19 +364,6 @@ impl PlasAgent {
 }
 
 impl Learner for PlasAgent {
-    fn metric_columns(&self) -> Vec<&'static str> {
-        vec![
-            "vae_loss",
-            "recon_loss",
-            "kl_loss",
-            "q_loss",
-            "pi_loss",
-            "q_mean",
-            "vae_updates",
-            "updates",
-        ]
-    }
-
     fn act_eval(&mut self, obs: &[f64], _new_episode: bool, action: &mut [f32]) -> Result<()> {
         let mut obs32 = std::mem::take(&mut self.obs32);
         for (d, s) in obs32.iter_mut().zip(obs) {
@@ -388,24 +374,22 @@ impl Learner for PlasAgent {
         result
     }
 
-    fn take_metrics(&mut self) -> Row {
-        let s = std::mem::take(&mut self.state.stats);
-        let mut row = Row::new();
-        row.set("updates", self.state.updates as f64)
-            .set("vae_updates", self.state.vae_updates as f64);
-        if s.vae_n > 0 {
-            let n = s.vae_n as f64;
-            row.set("vae_loss", s.vae_loss / n)
-                .set("recon_loss", s.recon_loss / n)
-                .set("kl_loss", s.kl_loss / n);
-        }
-        if s.n > 0 {
-            let n = s.n as f64;
-            row.set("q_loss", s.q_loss / n)
-                .set("pi_loss", s.pi_loss / n)
-                .set("q_mean", s.q_mean / n);
-        }
-        row
+    fn report_metrics(&self, out: &mut MetricSink) {
+        let s = &self.state.stats;
+        let vae = |sum: f64| (s.vae_n > 0).then(|| sum / s.vae_n as f64);
+        let avg = |sum: f64| (s.n > 0).then(|| sum / s.n as f64);
+        out.put("vae_loss", vae(s.vae_loss))
+            .put("recon_loss", vae(s.recon_loss))
+            .put("kl_loss", vae(s.kl_loss))
+            .put("q_loss", avg(s.q_loss))
+            .put("pi_loss", avg(s.pi_loss))
+            .put("q_mean", avg(s.q_mean))
+            .put("vae_updates", Some(self.state.vae_updates as f64))
+            .put("updates", Some(self.state.updates as f64));
+    }
+
+    fn reset_metrics(&mut self) {
+        self.state.stats = Default::default();
     }
 
     fn save(&mut self, dir: &Path, _with_buffer: bool) -> Result<()> {

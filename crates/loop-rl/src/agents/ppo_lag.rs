@@ -22,12 +22,11 @@ use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 
 use super::parts::{Part, load_parts, save_parts};
-use super::{Learner, OnlineLearner, finite_loss};
+use super::{Learner, MetricSink, OnlineLearner, finite_loss};
 use crate::buffer::{Rollout, SegmentEnd, Transition, gae};
 use crate::config::PpoLagConfig;
 use crate::error::{Error, Result};
 use crate::normalise::RunningNormaliser;
-use crate::report::Row;
 use crate::seeding::Seeds;
 
 /// Running sums of the update statistics since the last evaluation.
@@ -436,20 +435,6 @@ fn fit_critic(
 }
 
 impl Learner for PpoLagAgent {
-    fn metric_columns(&self) -> Vec<&'static str> {
-        vec![
-            "lagrange_multiplier",
-            "epoch_cost",
-            "pi_loss",
-            "value_loss",
-            "cost_value_loss",
-            "approx_kl",
-            "update_iterations",
-            "policy_std",
-            "epochs",
-        ]
-    }
-
     fn act_eval(&mut self, obs: &[f64], _new: bool, action: &mut [f32]) -> Result<()> {
         self.normalize_into_scratch(obs);
         self.mean_at_scratch()?;
@@ -459,27 +444,27 @@ impl Learner for PpoLagAgent {
         Ok(())
     }
 
-    fn take_metrics(&mut self) -> Row {
-        let s = std::mem::take(&mut self.state.stats);
-        let mut row = Row::new();
-        row.set("lagrange_multiplier", self.lagrange_multiplier())
-            .set("epochs", self.state.epochs as f64)
-            .set(
-                "policy_std",
-                self.log_std.iter().map(|l| (*l as f64).exp()).sum::<f64>() / self.act_dim as f64,
-            );
-        if s.epoch_cost_n > 0 {
-            row.set("epoch_cost", s.epoch_cost / s.epoch_cost_n as f64);
-        }
-        if s.epochs > 0 {
-            let n = s.epochs as f64;
-            row.set("pi_loss", s.pi_loss / n)
-                .set("value_loss", s.value_loss / n)
-                .set("cost_value_loss", s.cost_value_loss / n)
-                .set("approx_kl", s.kl / n)
-                .set("update_iterations", s.iterations / n);
-        }
-        row
+    fn report_metrics(&self, out: &mut MetricSink) {
+        let s = &self.state.stats;
+        let avg = |sum: f64| (s.epochs > 0).then(|| sum / s.epochs as f64);
+        let policy_std =
+            self.log_std.iter().map(|l| (*l as f64).exp()).sum::<f64>() / self.act_dim as f64;
+        out.put("lagrange_multiplier", Some(self.lagrange_multiplier()))
+            .put(
+                "epoch_cost",
+                (s.epoch_cost_n > 0).then(|| s.epoch_cost / s.epoch_cost_n as f64),
+            )
+            .put("pi_loss", avg(s.pi_loss))
+            .put("value_loss", avg(s.value_loss))
+            .put("cost_value_loss", avg(s.cost_value_loss))
+            .put("approx_kl", avg(s.kl))
+            .put("update_iterations", avg(s.iterations))
+            .put("policy_std", Some(policy_std))
+            .put("epochs", Some(self.state.epochs as f64));
+    }
+
+    fn reset_metrics(&mut self) {
+        self.state.stats = Default::default();
     }
 
     fn save(&mut self, dir: &Path, _with_buffer: bool) -> Result<()> {

@@ -7,10 +7,9 @@ use rand::Rng;
 use rand_pcg::Pcg64;
 
 use super::parts::{Part, load_parts, save_parts};
-use super::{Learner, OnlineLearner};
+use super::{Learner, MetricSink, OnlineLearner};
 use crate::buffer::Transition;
 use crate::error::Result;
-use crate::report::Row;
 use loop_envs::BoxSpace;
 
 pub struct RandomAgent {
@@ -34,18 +33,12 @@ impl RandomAgent {
 }
 
 impl Learner for RandomAgent {
-    fn metric_columns(&self) -> Vec<&'static str> {
-        Vec::new()
-    }
-
     fn act_eval(&mut self, _obs: &[f64], _new: bool, action: &mut [f32]) -> Result<()> {
         self.sample(action);
         Ok(())
     }
 
-    fn take_metrics(&mut self) -> Row {
-        Row::new()
-    }
+    fn report_metrics(&self, _out: &mut MetricSink) {}
 
     fn save(&mut self, dir: &Path, _with_buffer: bool) -> Result<()> {
         save_parts(dir, vec![Part::Json("random_agent.json", &mut self.rng)])

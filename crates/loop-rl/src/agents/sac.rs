@@ -16,7 +16,7 @@ use serde::{Deserialize, Serialize};
 
 use super::blocks::{BatchTensors, twin_td_step};
 use super::parts::{Part, load_parts, save_parts};
-use super::{Learner, OnlineLearner, finite_loss};
+use super::{Learner, MetricSink, OnlineLearner, finite_loss};
 use crate::buffer::Transition;
 use crate::buffer::{Batch, ReplayBuffer};
 use crate::config::{SacConfig, TerminalQ};
@@ -25,7 +25,6 @@ use crate::model_planner::PlanningPrior;
 use crate::plan::{
     Actor as _, ActorWorkspace, CriticValue, CriticWorkspace, DeterministicActor, Value as _,
 };
-use crate::report::Row;
 use crate::seeding::Seeds;
 
 /// Running means of the update statistics since the last evaluation.
@@ -269,10 +268,6 @@ impl SacAgent {
 }
 
 impl Learner for SacAgent {
-    fn metric_columns(&self) -> Vec<&'static str> {
-        vec!["q_loss", "pi_loss", "alpha", "entropy", "q_mean", "updates"]
-    }
-
     fn act_eval(&mut self, obs: &[f64], _new: bool, action: &mut [f32]) -> Result<()> {
         self.actor_forward(obs)?;
         for (j, a) in action.iter_mut().enumerate() {
@@ -281,19 +276,19 @@ impl Learner for SacAgent {
         Ok(())
     }
 
-    fn take_metrics(&mut self) -> Row {
-        let s = std::mem::take(&mut self.state.stats);
-        let mut row = Row::new();
-        row.set("updates", self.state.updates as f64);
-        if s.n > 0 {
-            let n = s.n as f64;
-            row.set("q_loss", s.q_loss / n)
-                .set("pi_loss", s.pi_loss / n)
-                .set("alpha", s.alpha / n)
-                .set("entropy", s.entropy / n)
-                .set("q_mean", s.q_mean / n);
-        }
-        row
+    fn report_metrics(&self, out: &mut MetricSink) {
+        let s = &self.state.stats;
+        let avg = |sum: f64| (s.n > 0).then(|| sum / s.n as f64);
+        out.put("q_loss", avg(s.q_loss))
+            .put("pi_loss", avg(s.pi_loss))
+            .put("alpha", avg(s.alpha))
+            .put("entropy", avg(s.entropy))
+            .put("q_mean", avg(s.q_mean))
+            .put("updates", Some(self.state.updates as f64));
+    }
+
+    fn reset_metrics(&mut self) {
+        self.state.stats = Default::default();
     }
 
     fn save(&mut self, dir: &Path, with_buffer: bool) -> Result<()> {

@@ -796,16 +796,15 @@ struct DivergeAt {
 }
 
 impl loop_rl::agents::Learner for DivergeAt {
-    fn metric_columns(&self) -> Vec<&'static str> {
-        self.inner.metric_columns()
+    fn report_metrics(&self, out: &mut loop_rl::agents::MetricSink) {
+        self.inner.report_metrics(out)
+    }
+    fn reset_metrics(&mut self) {
+        self.inner.reset_metrics()
     }
 
     fn act_eval(&mut self, obs: &[f64], new: bool, action: &mut [f32]) -> loop_rl::Result<()> {
         self.inner.act_eval(obs, new, action)
-    }
-
-    fn take_metrics(&mut self) -> loop_rl::report::Row {
-        self.inner.take_metrics()
     }
 
     fn save(&mut self, dir: &Path, with_buffer: bool) -> loop_rl::Result<()> {

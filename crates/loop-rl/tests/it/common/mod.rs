@@ -11,7 +11,6 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use loop_rl::Config;
 use loop_rl::agents::{self, Learner, OnlineLearner};
 use loop_rl::buffer::Transition;
-use loop_rl::report::Row;
 use loop_rl::train::{Resume, RunDir, build_env, checkpoint, train_online};
 
 /// Wraps an agent and raises the stop flag when the loop reaches `stop_at`.
@@ -22,8 +21,11 @@ pub struct StopAt<'a> {
 }
 
 impl Learner for StopAt<'_> {
-    fn metric_columns(&self) -> Vec<&'static str> {
-        self.inner.metric_columns()
+    fn report_metrics(&self, out: &mut loop_rl::agents::MetricSink) {
+        self.inner.report_metrics(out)
+    }
+    fn reset_metrics(&mut self) {
+        self.inner.reset_metrics()
     }
     fn act_eval(&mut self, obs: &[f64], new: bool, action: &mut [f32]) -> loop_rl::Result<()> {
         self.inner.act_eval(obs, new, action)
@@ -42,9 +44,6 @@ impl Learner for StopAt<'_> {
     }
     fn end_evaluation(&mut self) {
         self.inner.end_evaluation()
-    }
-    fn take_metrics(&mut self) -> Row {
-        self.inner.take_metrics()
     }
     fn save(&mut self, dir: &Path, with_buffer: bool) -> loop_rl::Result<()> {
         self.inner.save(dir, with_buffer)
