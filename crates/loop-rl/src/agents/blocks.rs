@@ -1,7 +1,14 @@
 //! Building blocks that several learners share: a sampled minibatch as tensors, the TD target
-//! r + γ (1 − terminated) V(s′), and the twin-critic regression step towards it.
+//! r + γ (1 − terminated) V(s′), the twin-critic regression step towards it, and a tanh-Gaussian
+//! actor with twin critics as ARC's prior and terminal value.
 
-use loop_nn::{Adam, Device, Tensor, TwinQ};
+use loop_nn::{Adam, Device, TanhGaussian, Tensor, TwinQ};
+use rand::RngCore;
+
+use crate::config::TerminalQ;
+use crate::plan::{
+    Actor as _, ActorWorkspace, CriticValue, CriticWorkspace, DeterministicActor, Value as _,
+};
 
 use super::finite_loss;
 use crate::buffer::Batch;
@@ -53,4 +60,68 @@ pub(crate) fn twin_td_step(
     finite_loss(&q_loss, network)?;
     opt.backward_step(&q_loss)?;
     Ok((q, q_loss))
+}
+
+/// The planner's scratch for a tanh-Gaussian actor and twin critics (SAC, CRR): their batched
+/// deterministic action, policy samples and critic values, without allocating once grown.
+#[derive(Debug, Default)]
+pub(crate) struct PriorScratch {
+    actor: ActorWorkspace,
+    critic: CriticWorkspace,
+}
+
+impl PriorScratch {
+    /// `low + (tanh(mean) + 1)·(high − low)/2` per row.
+    pub fn policy(
+        &mut self,
+        actor: &TanhGaussian,
+        (low, high): (&[f32], &[f32]),
+        obs: &[f32],
+        rows: usize,
+        out: &mut [f32],
+    ) -> Result<()> {
+        DeterministicActor {
+            net: actor,
+            low,
+            high,
+            ws: &mut self.actor,
+        }
+        .act(obs, rows, out)
+    }
+
+    /// One sample of the tanh-Gaussian policy per row, scaled to the bounds.
+    pub fn sample(
+        &mut self,
+        actor: &TanhGaussian,
+        (low, high): (&[f32], &[f32]),
+        obs: &[f32],
+        rows: usize,
+        rng: &mut dyn RngCore,
+        out: &mut [f32],
+    ) -> Result<()> {
+        DeterministicActor {
+            net: actor,
+            low,
+            high,
+            ws: &mut self.actor,
+        }
+        .sample(obs, rows, rng, out)
+    }
+
+    /// The twin critics combined as `which` says.
+    pub fn q(
+        &mut self,
+        critics: &TwinQ,
+        obs: &[f32],
+        actions: &[f32],
+        rows: usize,
+        which: TerminalQ,
+        out: &mut [f32],
+    ) -> Result<()> {
+        CriticValue {
+            net: critics,
+            ws: &mut self.critic,
+        }
+        .q(obs, actions, rows, which, out)
+    }
 }

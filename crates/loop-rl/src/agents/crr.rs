@@ -14,7 +14,7 @@ use loop_nn::{Adam, AdamConfig, Device, InferenceWorkspace, Params, TanhGaussian
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 
-use super::blocks::{BatchTensors, twin_td_step};
+use super::blocks::{BatchTensors, PriorScratch, twin_td_step};
 use super::parts::{Part, load_parts, save_parts};
 use super::{Learner, MetricSink, OfflineLearner, finite_loss};
 use crate::buffer::Batch;
@@ -22,9 +22,6 @@ use crate::buffer::TransitionData;
 use crate::config::{CrrConfig, CrrWeight, TerminalQ};
 use crate::error::{Error, Result};
 use crate::model_planner::PlanningPrior;
-use crate::plan::{
-    Actor as _, ActorWorkspace, CriticValue, CriticWorkspace, DeterministicActor, Value as _,
-};
 use crate::seeding::Seeds;
 
 /// The CRR weight of each advantage.
@@ -107,8 +104,8 @@ pub struct CrrAgent {
     obs32: Vec<f32>,
     actor_out: Vec<f32>,
     ws: InferenceWorkspace,
-    plan_actor_ws: ActorWorkspace,
-    plan_critic_ws: CriticWorkspace,
+    /// Scratch of the batched policy and critic that LOOP plans with.
+    plan: PriorScratch,
 }
 
 impl CrrAgent {
@@ -151,8 +148,7 @@ impl CrrAgent {
             obs32: vec![0.0; obs_dim],
             actor_out: vec![0.0; 2 * act_dim],
             ws: InferenceWorkspace::new(),
-            plan_actor_ws: ActorWorkspace::default(),
-            plan_critic_ws: CriticWorkspace::default(),
+            plan: PriorScratch::default(),
         })
     }
 
@@ -288,13 +284,8 @@ impl OfflineLearner for CrrAgent {
 
 impl PlanningPrior for CrrAgent {
     fn policy_batch(&mut self, obs: &[f32], rows: usize, out: &mut [f32]) -> Result<()> {
-        DeterministicActor {
-            net: &self.actor,
-            low: &self.low,
-            high: &self.high,
-            ws: &mut self.plan_actor_ws,
-        }
-        .act(obs, rows, out)
+        let bounds = (&self.low[..], &self.high[..]);
+        self.plan.policy(&self.actor, bounds, obs, rows, out)
     }
 
     fn q_batch(
@@ -305,11 +296,7 @@ impl PlanningPrior for CrrAgent {
         which: TerminalQ,
         out: &mut [f32],
     ) -> Result<()> {
-        CriticValue {
-            net: &self.critics,
-            ws: &mut self.plan_critic_ws,
-        }
-        .q(obs, actions, rows, which, out)
+        self.plan.q(&self.critics, obs, actions, rows, which, out)
     }
 }
 

@@ -14,7 +14,7 @@ use rand_distr::{Distribution, StandardNormal};
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 
-use super::blocks::{BatchTensors, twin_td_step};
+use super::blocks::{BatchTensors, PriorScratch, twin_td_step};
 use super::parts::{Part, load_parts, save_parts};
 use super::{Learner, MetricSink, OnlineLearner, finite_loss};
 use crate::buffer::Transition;
@@ -22,9 +22,6 @@ use crate::buffer::{Batch, ReplayBuffer};
 use crate::config::{SacConfig, TerminalQ};
 use crate::error::Result;
 use crate::model_planner::PlanningPrior;
-use crate::plan::{
-    Actor as _, ActorWorkspace, CriticValue, CriticWorkspace, DeterministicActor, Value as _,
-};
 use crate::seeding::Seeds;
 
 /// Running means of the update statistics since the last evaluation.
@@ -75,9 +72,8 @@ pub struct SacAgent {
     obs32: Vec<f32>,
     actor_out: Vec<f32>,
     ws: InferenceWorkspace,
-    // Scratch of the batched policy and critic that LOOP plans with.
-    plan_actor_ws: ActorWorkspace,
-    plan_critic_ws: CriticWorkspace,
+    /// Scratch of the batched policy and critic that LOOP plans with.
+    plan: PriorScratch,
 }
 
 impl SacAgent {
@@ -125,8 +121,7 @@ impl SacAgent {
             obs32: vec![0.0; obs_dim],
             actor_out: vec![0.0; 2 * act_dim],
             ws: InferenceWorkspace::new(),
-            plan_actor_ws: ActorWorkspace::default(),
-            plan_critic_ws: CriticWorkspace::default(),
+            plan: PriorScratch::default(),
             low,
             high,
             device,
@@ -336,13 +331,8 @@ impl OnlineLearner for SacAgent {
 /// the bounds), samples of its tanh-Gaussian policy, and the twin critics.
 impl PlanningPrior for SacAgent {
     fn policy_batch(&mut self, obs: &[f32], rows: usize, out: &mut [f32]) -> Result<()> {
-        DeterministicActor {
-            net: &self.actor,
-            low: &self.low,
-            high: &self.high,
-            ws: &mut self.plan_actor_ws,
-        }
-        .act(obs, rows, out)
+        let bounds = (&self.low[..], &self.high[..]);
+        self.plan.policy(&self.actor, bounds, obs, rows, out)
     }
 
     fn sample_batch(
@@ -352,13 +342,8 @@ impl PlanningPrior for SacAgent {
         rng: &mut dyn rand::RngCore,
         out: &mut [f32],
     ) -> Result<()> {
-        DeterministicActor {
-            net: &self.actor,
-            low: &self.low,
-            high: &self.high,
-            ws: &mut self.plan_actor_ws,
-        }
-        .sample(obs, rows, rng, out)
+        let bounds = (&self.low[..], &self.high[..]);
+        self.plan.sample(&self.actor, bounds, obs, rows, rng, out)
     }
 
     fn q_batch(
@@ -369,10 +354,6 @@ impl PlanningPrior for SacAgent {
         which: TerminalQ,
         out: &mut [f32],
     ) -> Result<()> {
-        CriticValue {
-            net: &self.critics,
-            ws: &mut self.plan_critic_ws,
-        }
-        .q(obs, actions, rows, which, out)
+        self.plan.q(&self.critics, obs, actions, rows, which, out)
     }
 }
