@@ -670,16 +670,3 @@ pub enum NextObs {
     /// Always `observations[i + 1]`: D4RL's `qlearning_dataset` bit for bit.
     Shifted,
 }
-
-impl std::str::FromStr for NextObs {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        match s {
-            "auto" => Ok(Self::Auto),
-            "shifted" => Ok(Self::Shifted),
-            other => Err(format!(
-                "unknown next-observation source `{other}`: use `auto` (the file's next_observations when present) or `shifted` (observations[i + 1], as D4RL's qlearning_dataset)"
-            )),
-        }
-    }
-}

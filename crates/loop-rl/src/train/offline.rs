@@ -14,7 +14,7 @@ use super::run_dir::RunDir;
 use crate::agents::OfflineLearner;
 use crate::buffer::TransitionData;
 use crate::config::Config;
-use crate::data::{NextObs, ReferenceScores, normalised_score};
+use crate::data::{ReferenceScores, normalised_score};
 use crate::error::{Error, IoContext, Result};
 use crate::report::{MetricsWriter, Row};
 use crate::seeding::Seeds;
@@ -31,7 +31,7 @@ pub const OFFLINE_COLUMNS: [&str; 4] = [
 /// for a transitions `.npz`).
 pub fn load_dataset(config: &Config) -> Result<(TransitionData, Option<ReferenceScores>)> {
     let path = std::path::Path::new(&config.offline.dataset);
-    let next: NextObs = config.offline.next_obs;
+    let next = config.offline.next_obs;
     if path.extension().is_some_and(|e| e == "npz")
         && crate::data::npz::is_transitions_layout(path)?
     {
