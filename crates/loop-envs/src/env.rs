@@ -60,6 +60,10 @@ pub enum EnvError {
     StateNotFinite { id: String, index: usize },
     #[error("{0}")]
     Setup(String),
+    /// An environment implemented outside Rust (a Python `gymnasium.Env` behind the bindings)
+    /// failed or returned something unusable; the text names what and the fix.
+    #[error("{0}")]
+    Foreign(String),
 }
 
 /// Functions of predicted observations that planners need: they see observations only, never the
@@ -93,6 +97,18 @@ pub trait Env: Send {
     /// Applies one action. `action.len()` must equal the action dimension (checked by callers that
     /// take user input; a wrong length here is a programming error and panics).
     fn step(&mut self, action: &[f32]) -> Step;
+
+    /// [`Env::reset`] for callers that can report a failure: an environment whose steps can fail
+    /// (user code behind a foreign-language binding) overrides the two `try_` methods; the
+    /// native tasks never fail.
+    fn try_reset(&mut self, seed: Option<u64>) -> Result<Vec<f64>, EnvError> {
+        Ok(self.reset(seed))
+    }
+
+    /// [`Env::step`] for callers that can report a failure (see [`Env::try_reset`]).
+    fn try_step(&mut self, action: &[f32]) -> Result<Step, EnvError> {
+        Ok(self.step(action))
+    }
 
     /// The physical state (for MuJoCo tasks `qpos ++ qvel`), if it can be read.
     fn state(&self) -> Option<Vec<f64>> {

@@ -28,6 +28,17 @@ impl TimeLimit {
     pub fn elapsed(&self) -> usize {
         self.elapsed
     }
+
+    /// Counts one step of the inner task and truncates it at the limit.
+    fn count(&mut self, mut step: Step) -> Step {
+        self.elapsed += 1;
+        if let Some(max) = self.spec.max_episode_steps
+            && self.elapsed >= max
+        {
+            step.truncated = true;
+        }
+        step
+    }
 }
 
 impl Env for TimeLimit {
@@ -39,14 +50,16 @@ impl Env for TimeLimit {
         self.inner.reset(seed)
     }
     fn step(&mut self, action: &[f32]) -> Step {
-        let mut step = self.inner.step(action);
-        self.elapsed += 1;
-        if let Some(max) = self.spec.max_episode_steps
-            && self.elapsed >= max
-        {
-            step.truncated = true;
-        }
-        step
+        let step = self.inner.step(action);
+        self.count(step)
+    }
+    fn try_reset(&mut self, seed: Option<u64>) -> Result<Vec<f64>, EnvError> {
+        self.elapsed = 0;
+        self.inner.try_reset(seed)
+    }
+    fn try_step(&mut self, action: &[f32]) -> Result<Step, EnvError> {
+        let step = self.inner.try_step(action)?;
+        Ok(self.count(step))
     }
     fn state(&self) -> Option<Vec<f64>> {
         self.inner.state()
@@ -90,6 +103,27 @@ impl ActionRepeat {
             repeat,
         })
     }
+
+    /// The repeated steps, each taken by `step` (infallible or fallible).
+    fn repeat_steps<E>(
+        &mut self,
+        action: &[f32],
+        mut step: impl FnMut(&mut dyn Env, &[f32]) -> Result<Step, E>,
+    ) -> Result<Step, E> {
+        let mut total = step(self.inner.as_mut(), action)?;
+        for _ in 1..self.repeat {
+            if total.terminated || total.truncated {
+                break;
+            }
+            let next = step(self.inner.as_mut(), action)?;
+            total.reward += next.reward;
+            total.cost += next.cost;
+            total.obs = next.obs;
+            total.terminated = next.terminated;
+            total.truncated = next.truncated;
+        }
+        Ok(total)
+    }
 }
 
 impl Env for ActionRepeat {
@@ -100,19 +134,16 @@ impl Env for ActionRepeat {
         self.inner.reset(seed)
     }
     fn step(&mut self, action: &[f32]) -> Step {
-        let mut total = self.inner.step(action);
-        for _ in 1..self.repeat {
-            if total.terminated || total.truncated {
-                break;
-            }
-            let next = self.inner.step(action);
-            total.reward += next.reward;
-            total.cost += next.cost;
-            total.obs = next.obs;
-            total.terminated = next.terminated;
-            total.truncated = next.truncated;
-        }
-        total
+        let Ok(step) = self.repeat_steps(action, |env, a| {
+            Ok::<_, std::convert::Infallible>(env.step(a))
+        });
+        step
+    }
+    fn try_reset(&mut self, seed: Option<u64>) -> Result<Vec<f64>, EnvError> {
+        self.inner.try_reset(seed)
+    }
+    fn try_step(&mut self, action: &[f32]) -> Result<Step, EnvError> {
+        self.repeat_steps(action, |env, a| env.try_step(a))
     }
     fn state(&self) -> Option<Vec<f64>> {
         self.inner.state()

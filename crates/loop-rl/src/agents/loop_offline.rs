@@ -215,6 +215,14 @@ impl Learner for LoopOfflineAgent {
         self.eval_rng = self.eval_rng_start.clone();
         Ok(())
     }
+
+    fn planning_prior(&mut self) -> Option<&mut dyn PlanningPrior> {
+        Some(self.base.as_mut())
+    }
+
+    fn dynamics_model(&self) -> Option<&DynamicsModel> {
+        Some(self.core.model())
+    }
 }
 
 impl OfflineLearner for LoopOfflineAgent {

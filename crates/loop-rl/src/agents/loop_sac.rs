@@ -329,6 +329,15 @@ impl Learner for LoopSacAgent {
         self.state = state;
         Ok(())
     }
+
+    fn planning_prior(&mut self) -> Option<&mut dyn PlanningPrior> {
+        // PETS plans without an actor or a terminal value: its SAC is never trained.
+        (self.mode != LoopMode::Pets).then_some(&mut self.sac as &mut dyn PlanningPrior)
+    }
+
+    fn dynamics_model(&self) -> Option<&DynamicsModel> {
+        Some(self.core.model())
+    }
 }
 
 impl OnlineLearner for LoopSacAgent {

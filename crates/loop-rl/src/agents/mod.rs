@@ -224,6 +224,17 @@ pub trait Learner {
 
     /// Restores what [`Learner::save`] wrote.
     fn load(&mut self, dir: &Path, with_buffer: bool) -> Result<()>;
+
+    /// The actor and critic that LOOP plans on (the bindings' `actor` and `q`); `None` for a
+    /// learner without them (PETS, PPO-Lag, random).
+    fn planning_prior(&mut self) -> Option<&mut dyn PlanningPrior> {
+        None
+    }
+
+    /// The learned dynamics ensemble, for a learner that plans through one.
+    fn dynamics_model(&self) -> Option<&crate::model::DynamicsModel> {
+        None
+    }
 }
 
 /// A learner of the online loop: it acts in the training environment and learns from each

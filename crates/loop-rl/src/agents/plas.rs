@@ -399,6 +399,10 @@ impl Learner for PlasAgent {
     fn load(&mut self, dir: &Path, _with_buffer: bool) -> Result<()> {
         load_parts(dir, self.parts())
     }
+
+    fn planning_prior(&mut self) -> Option<&mut dyn PlanningPrior> {
+        Some(self)
+    }
 }
 
 impl OfflineLearner for PlasAgent {

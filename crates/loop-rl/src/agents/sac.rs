@@ -301,6 +301,10 @@ impl Learner for SacAgent {
         }
         Ok(())
     }
+
+    fn planning_prior(&mut self) -> Option<&mut dyn PlanningPrior> {
+        Some(self)
+    }
 }
 
 impl OnlineLearner for SacAgent {

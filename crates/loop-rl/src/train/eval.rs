@@ -57,11 +57,11 @@ pub fn evaluate(
         costs: Vec::with_capacity(episodes),
     };
     for k in 0..episodes {
-        let mut obs = env.reset(Some(seed.wrapping_add(k as u64)));
+        let mut obs = env.try_reset(Some(seed.wrapping_add(k as u64)))?;
         let (mut ret, mut cost, mut len) = (0.0, 0.0, 0);
         loop {
             policy(&obs, len == 0, &mut action)?;
-            let step = env.step(&action);
+            let step = env.try_step(&action)?;
             ret += step.reward;
             cost += step.cost;
             len += 1;

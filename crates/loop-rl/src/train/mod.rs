@@ -1,6 +1,7 @@
 //! Training loops and evaluation. `online` reads like Algorithm 1: act, store, learn, evaluate.
 
 pub mod checkpoint;
+pub mod envs;
 pub mod eval;
 pub mod make_dataset;
 pub mod offline;
@@ -10,11 +11,15 @@ pub mod run_dir;
 pub mod setup;
 pub mod sweep;
 
+pub use envs::{EnvRole, EnvSource, RegistryEnvs, RunHooks, StopFlag, make_env};
 pub use eval::{EvalResult, evaluate, evaluate_extras};
-pub use offline::{load_dataset, train_offline};
-pub use online::{Resume, Summary, build_env, train_online};
+pub use offline::{load_dataset, train_offline, train_offline_with};
+pub use online::{Resume, Summary, build_env, train_online, train_online_with};
 pub use run_dir::RunDir;
-pub use setup::{Finished, Layers, Resolved, Start, resolve, run, start_new, start_resume};
+pub use setup::{
+    Finished, Layers, Resolved, Start, resolve, run, run_with, start_new, start_new_with,
+    start_resume, start_resume_with,
+};
 pub use sweep::{SweepGrid, offline_sweep};
 
 use std::sync::atomic::{AtomicBool, Ordering};

@@ -3,12 +3,13 @@
 //! and checkpoints every `run.checkpoint_every` — the same run directory, metrics and resume
 //! rules as the online loop (the dataset is read again from `offline.dataset` on resume).
 
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::AtomicBool;
 use std::time::Instant;
 
 use super::checkpoint::LoopState;
+use super::envs::{EnvRole, EnvSource, RegistryEnvs, RunHooks, StopFlag, make_env};
 use super::eval::evaluate;
-use super::online::{Resume, Summary, at_step, build_env};
+use super::online::{Resume, Summary, at_step};
 use super::progress::Progress;
 use super::run_dir::RunDir;
 use crate::agents::OfflineLearner;
@@ -61,10 +62,35 @@ pub fn train_offline(
     resume: Option<Resume>,
     stop: &AtomicBool,
 ) -> Result<Summary> {
+    let envs = RegistryEnvs::of(config);
+    train_offline_with(
+        config,
+        agent,
+        data,
+        refs,
+        run,
+        resume,
+        &envs,
+        &mut StopFlag(stop),
+    )
+}
+
+/// [`train_offline`], evaluating on the environments of `envs`, steered by `hooks`.
+#[allow(clippy::too_many_arguments)]
+pub fn train_offline_with(
+    config: &Config,
+    agent: &mut dyn OfflineLearner,
+    data: &TransitionData,
+    refs: Option<&ReferenceScores>,
+    run: &RunDir,
+    resume: Option<Resume>,
+    envs: &dyn EnvSource,
+    hooks: &mut dyn RunHooks,
+) -> Result<Summary> {
     agent.check_data(data)?;
     let seeds = Seeds::new(config.run.seed);
     let eval_seed = seeds.seed("eval");
-    let mut eval_env = build_env(config)?;
+    let mut eval_env = make_env(config, envs, EnvRole::Evaluation)?;
     let env_id = eval_env.spec().id.clone();
     // Each extra evaluation (LOOP offline: the base learner alone) logs its mean return, its
     // spread and its normalised score.
@@ -95,7 +121,12 @@ pub fn train_offline(
             (r.state, metrics)
         }
     };
-    let mut progress = Progress::new(config.run.steps, state.step, config.run.log_every_s);
+    let mut progress = Progress::new(
+        config.run.steps,
+        state.step,
+        config.run.log_every_s,
+        hooks.prints_progress(),
+    );
     let pretrain = agent.pretrain_steps();
     progress.line(&format!(
         "{} {} on {env_id} ({} transitions of {}) to {} gradient steps, seed {} → {}",
@@ -135,7 +166,10 @@ pub fn train_offline(
         }
     }
     while state.step < config.run.steps {
-        if stop.load(Ordering::SeqCst) {
+        if hooks
+            .step_boundary(state.step)
+            .map_err(|e| at_step(e, state.step, run))?
+        {
             summary.interrupted = true;
             summary.checkpoint =
                 Some(save(&mut state, agent, &metrics).map_err(|e| at_step(e, state.step, run))?);
@@ -157,7 +191,8 @@ pub fn train_offline(
                 config.run.eval_episodes,
                 eval_seed,
                 |o, new, a| agent.act_eval(o, new, a),
-            )?;
+            )
+            .map_err(|e| at_step(e, step, run))?;
             let mut row = Row::new();
             row.set("step", step as f64)
                 .set("eval_return", result.mean_return())
@@ -178,7 +213,8 @@ pub fn train_offline(
                     config.run.eval_episodes,
                     eval_seed,
                     |o, new, a| agent.act_eval_extra(which, o, new, a),
-                )?;
+                )
+                .map_err(|e| at_step(e, step, run))?;
                 row.set(&cols[0], extra.mean_return())
                     .set(&cols[1], extra.std_return());
                 if let Some(r) = refs {
@@ -188,6 +224,9 @@ pub fn train_offline(
             agent.end_evaluation();
             row.extend(&agent.take_metrics());
             metrics.write(&row).at(&metrics_path)?;
+            hooks
+                .evaluated(step, &row)
+                .map_err(|e| at_step(e, step, run))?;
             progress.eval(step, result.mean_return(), result.std_return());
             summary.final_eval_return = Some(result.mean_return());
             summary.final_eval_std = Some(result.std_return());

@@ -3,12 +3,13 @@
 //! evaluation, checkpoint every `checkpoint_every` steps, at the end and when interrupted.
 
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::AtomicBool;
 use std::time::Instant;
 
-use loop_envs::{ActionRepeat, Env};
+use loop_envs::Env;
 
 use super::checkpoint::{self, LoopState};
+use super::envs::{EnvRole, EnvSource, RegistryEnvs, RunHooks, StopFlag, make_env};
 use super::eval::{evaluate, evaluate_extras};
 use super::progress::Progress;
 use super::run_dir::RunDir;
@@ -62,17 +63,12 @@ pub struct Resume {
     pub with_buffer: bool,
 }
 
-/// The task of `config.env`, with its time limit and the configured action repeat.
 /// The directory of a run's policy snapshots (`run.policy_snapshots`).
 pub const POLICIES: &str = "policies";
 
+/// The registry's task of `config.env`, with its time limit and the configured action repeat.
 pub fn build_env(config: &Config) -> Result<Box<dyn Env>> {
-    let env = loop_envs::make(&config.env.id)?;
-    Ok(if config.env.action_repeat > 1 {
-        Box::new(ActionRepeat::new(env, config.env.action_repeat)?)
-    } else {
-        env
-    })
+    make_env(config, &RegistryEnvs::of(config), EnvRole::Training)
 }
 
 /// An error of the agent (or of writing its checkpoint) during training: with the step, and
@@ -99,17 +95,28 @@ pub fn train_online(
     resume: Option<Resume>,
     stop: &AtomicBool,
 ) -> Result<Summary> {
+    let envs = RegistryEnvs::of(config);
+    train_online_with(config, agent, run, resume, &envs, &mut StopFlag(stop))
+}
+
+/// [`train_online`] on the environments of `envs`, steered by `hooks`.
+pub fn train_online_with(
+    config: &Config,
+    agent: &mut dyn OnlineLearner,
+    run: &RunDir,
+    resume: Option<Resume>,
+    envs: &dyn EnvSource,
+    hooks: &mut dyn RunHooks,
+) -> Result<Summary> {
     let seeds = Seeds::new(config.run.seed);
     // Training episode k starts from its own seed, so a checkpoint can rebuild the episode.
     let episode_seed = |k: u64| seeds.seed("env").wrapping_add(k);
     let eval_seed = seeds.seed("eval");
-    let mut env = build_env(config)?;
-    let mut eval_env = build_env(config)?;
+    let mut env = make_env(config, envs, EnvRole::Training)?;
+    let mut eval_env = make_env(config, envs, EnvRole::Evaluation)?;
     let env_id = env.spec().id.clone();
     let act_dim = env.spec().act_dim();
-    let with_cost = loop_envs::registry::entry(&config.env.id)
-        .map(|e| e.cost)
-        .unwrap_or(false);
+    let with_cost = envs.has_cost();
 
     // Each extra evaluation (e.g. LOOP's bare actor) logs its mean return and its spread.
     let extra_evals = agent.extra_evaluations();
@@ -137,7 +144,12 @@ pub fn train_online(
             (r.state, metrics)
         }
     };
-    let mut progress = Progress::new(config.run.steps, state.step, config.run.log_every_s);
+    let mut progress = Progress::new(
+        config.run.steps,
+        state.step,
+        config.run.log_every_s,
+        hooks.prints_progress(),
+    );
     progress.line(&format!(
         "{} {} on {env_id} to {} steps, seed {} → {}",
         if state.step > 0 {
@@ -152,9 +164,9 @@ pub fn train_online(
     ));
 
     // Bring the environment to the checkpoint's state: restart the episode and replay its actions.
-    let mut obs = env.reset(Some(episode_seed(state.episode)));
+    let mut obs = env.try_reset(Some(episode_seed(state.episode)))?;
     for a in state.episode_actions.chunks_exact(act_dim) {
-        obs = env.step(a).obs;
+        obs = env.try_step(a)?.obs;
     }
 
     let start = Instant::now();
@@ -175,7 +187,10 @@ pub fn train_online(
     };
 
     while state.step < config.run.steps {
-        if stop.load(Ordering::SeqCst) {
+        if hooks
+            .step_boundary(state.step)
+            .map_err(|e| at_step(e, state.step, run))?
+        {
             summary.interrupted = true;
             summary.checkpoint =
                 Some(save(&mut state, agent, &metrics).map_err(|e| at_step(e, state.step, run))?);
@@ -186,7 +201,9 @@ pub fn train_online(
         agent
             .act(&obs, state.step, new_episode, &mut action)
             .map_err(|e| at_step(e, state.step + 1, run))?;
-        let out = env.step(&action);
+        let out = env
+            .try_step(&action)
+            .map_err(|e| at_step(e.into(), state.step + 1, run))?;
         agent
             .observe(&Transition {
                 obs: &obs,
@@ -209,7 +226,9 @@ pub fn train_online(
             state.episode_cost = 0.0;
             state.episode_actions.clear();
             state.episode += 1;
-            obs = env.reset(Some(episode_seed(state.episode)));
+            obs = env
+                .try_reset(Some(episode_seed(state.episode)))
+                .map_err(|e| at_step(e.into(), state.step, run))?;
         } else {
             obs = out.obs;
         }
@@ -225,7 +244,8 @@ pub fn train_online(
                 config.run.eval_episodes,
                 eval_seed,
                 |o, new, a| agent.act_eval(o, new, a),
-            )?;
+            )
+            .map_err(|e| at_step(e, step, run))?;
             let mut row = Row::new();
             row.set("step", step as f64)
                 .set("eval_return", result.mean_return())
@@ -262,7 +282,8 @@ pub fn train_online(
                 agent,
                 config.run.eval_episodes,
                 eval_seed,
-            )?;
+            )
+            .map_err(|e| at_step(e, step, run))?;
             for ((col, extra), std_col) in extras.iter().zip(&extra_std) {
                 row.set(col, extra.mean_return())
                     .set(std_col, extra.std_return());
@@ -270,6 +291,9 @@ pub fn train_online(
             agent.end_evaluation();
             row.extend(&agent.take_metrics());
             metrics.write(&row).at(&metrics_path)?;
+            hooks
+                .evaluated(step, &row)
+                .map_err(|e| at_step(e, step, run))?;
             if config.run.policy_snapshots {
                 checkpoint::write_snapshot(&run.path.join(POLICIES), step, |dir| {
                     agent.save(dir, false)

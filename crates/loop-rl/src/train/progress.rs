@@ -8,6 +8,8 @@ use indicatif::{ProgressBar, ProgressStyle};
 
 pub struct Progress {
     bar: Option<ProgressBar>,
+    /// False: lines go to the log only (a binding draws its own progress).
+    print: bool,
     total: usize,
     // The step this process started at (a resumed run's checkpoint): rates count from here.
     first_step: usize,
@@ -19,9 +21,10 @@ pub struct Progress {
 
 impl Progress {
     /// A bar when stderr is a terminal, else a line every `every_s` seconds; `first_step` is
-    /// where this process starts (0, or a resumed run's checkpoint step).
-    pub fn new(total: usize, first_step: usize, every_s: f64) -> Self {
-        let bar = std::io::stderr().is_terminal().then(|| {
+    /// where this process starts (0, or a resumed run's checkpoint step). With `print` false
+    /// nothing goes to stderr, every line to the log only.
+    pub fn new(total: usize, first_step: usize, every_s: f64, print: bool) -> Self {
+        let bar = (print && std::io::stderr().is_terminal()).then(|| {
             let bar = ProgressBar::new(total as u64).with_position(first_step as u64);
             // indicatif's rate and ETA count from here, not from step 0.
             bar.reset_eta();
@@ -36,6 +39,7 @@ impl Progress {
         });
         Self {
             bar,
+            print,
             total,
             first_step,
             start: Instant::now(),
@@ -49,7 +53,7 @@ impl Progress {
     pub fn tick(&mut self, step: usize) {
         match &self.bar {
             Some(bar) => bar.set_position(step as u64),
-            None if self.last_line.elapsed() >= self.every => {
+            None if self.print && self.last_line.elapsed() >= self.every => {
                 self.last_line = Instant::now();
                 let secs = self.start.elapsed().as_secs_f64();
                 let text = progress_line(step, self.total, self.first_step, secs, self.latest_eval);
@@ -73,7 +77,8 @@ impl Progress {
         tracing::info!("{text}");
         match &self.bar {
             Some(bar) => bar.println(text),
-            None => eprintln!("{text}"),
+            None if self.print => eprintln!("{text}"),
+            None => {}
         }
     }
 

@@ -12,8 +12,9 @@ use std::path::{Path, PathBuf};
 
 use std::sync::atomic::AtomicBool;
 
-use super::offline::{load_dataset, train_offline};
-use super::online::{Resume, Summary, build_env, train_online};
+use super::envs::{EnvRole, EnvSource, RegistryEnvs, RunHooks, StopFlag, make_env};
+use super::offline::{load_dataset, train_offline_with};
+use super::online::{Resume, Summary, train_online_with};
 use super::run_dir::RunDir;
 use crate::agents;
 use crate::buffer::TransitionData;
@@ -171,6 +172,12 @@ pub struct Finished {
 /// it already), and runs the online or the offline loop. The caller sets up the process first
 /// (the thread pool, the log, a Ctrl-C handler that raises `stop`).
 pub fn run(start: Start, stop: &AtomicBool) -> Result<Finished> {
+    let envs = RegistryEnvs::of(&start.config);
+    run_with(start, &envs, &mut StopFlag(stop))
+}
+
+/// [`run`] on the environments of `envs`, steered by `hooks`.
+pub fn run_with(start: Start, envs: &dyn EnvSource, hooks: &mut dyn RunHooks) -> Result<Finished> {
     let Start {
         config,
         run,
@@ -178,7 +185,7 @@ pub fn run(start: Start, stop: &AtomicBool) -> Result<Finished> {
         mut dataset,
         ..
     } = start;
-    let env = build_env(&config)?;
+    let env = make_env(&config, envs, EnvRole::Training)?;
     let task = env.spec().id.clone();
     let summary = if is_offline(&config) {
         let mut agent = agents::build_offline(&config, env.as_ref())?;
@@ -187,19 +194,20 @@ pub fn run(start: Start, stop: &AtomicBool) -> Result<Finished> {
             Some(loaded) => loaded,
             None => load_dataset(&config)?,
         };
-        train_offline(
+        train_offline_with(
             &config,
             agent.as_mut(),
             &data,
             refs.as_ref(),
             &run,
             resume,
-            stop,
+            envs,
+            hooks,
         )?
     } else {
         let mut agent = agents::build(&config, env.as_ref())?;
         drop(env);
-        train_online(&config, agent.as_mut(), &run, resume, stop)?
+        train_online_with(&config, agent.as_mut(), &run, resume, envs, hooks)?
     };
     Ok(Finished {
         config,
@@ -214,7 +222,15 @@ pub fn run(start: Start, stop: &AtomicBool) -> Result<Finished> {
 pub fn check_can_start(
     config: &Config,
 ) -> Result<Option<(TransitionData, Option<ReferenceScores>)>> {
-    let env = build_env(config)?;
+    check_can_start_with(config, &RegistryEnvs::of(config))
+}
+
+/// [`check_can_start`] on the environments of `envs`.
+pub fn check_can_start_with(
+    config: &Config,
+    envs: &dyn EnvSource,
+) -> Result<Option<(TransitionData, Option<ReferenceScores>)>> {
+    let env = make_env(config, envs, EnvRole::Training)?;
     if is_offline(config) {
         let agent = agents::build_offline(config, env.as_ref())?;
         let loaded = super::load_dataset(config)?;
@@ -230,8 +246,17 @@ pub fn check_can_start(
 /// is then locked for this process. An `out` that holds a run which never wrote a checkpoint with
 /// the same config (a start that failed or was killed) is started again from step 0.
 pub fn start_new(config: Config, out: &Path) -> Result<Start> {
-    let dataset = check_can_start(&config)?;
-    let source = build_env(&config)?.spec().source.clone();
+    let envs = RegistryEnvs::of(&config);
+    start_new_with(config, out, &envs)
+}
+
+/// [`start_new`] on the environments of `envs`.
+pub fn start_new_with(config: Config, out: &Path, envs: &dyn EnvSource) -> Result<Start> {
+    let dataset = check_can_start_with(&config, envs)?;
+    let source = make_env(&config, envs, EnvRole::Training)?
+        .spec()
+        .source
+        .clone();
     let run = RunDir::create(out, &config, &source)?;
     Ok(Start {
         config,
@@ -245,6 +270,18 @@ pub fn start_new(config: Config, out: &Path) -> Result<Start> {
 /// Continues the run in `dir` with its own config (`steps`: a new total), from its latest
 /// checkpoint, or from step 0 when it stopped before its first.
 pub fn start_resume(dir: &Path, steps: Option<usize>, with_buffer: bool) -> Result<Start> {
+    start_resume_with(dir, steps, with_buffer, &|config| {
+        Ok(Box::new(RegistryEnvs::of(config)))
+    })
+}
+
+/// [`start_resume`] on the environments that `envs_for` gives for the run's config.
+pub fn start_resume_with(
+    dir: &Path,
+    steps: Option<usize>,
+    with_buffer: bool,
+    envs_for: &dyn Fn(&Config) -> Result<Box<dyn EnvSource>>,
+) -> Result<Start> {
     let (run, mut config) = RunDir::open_locked(dir)?;
     if !with_buffer && is_offline(&config) {
         return Err(Error::Input(format!(
@@ -257,7 +294,7 @@ pub fn start_resume(dir: &Path, steps: Option<usize>, with_buffer: bool) -> Resu
         config.run.steps = steps;
         config.validate()?;
     }
-    let dataset = check_can_start(&config)?;
+    let dataset = check_can_start_with(&config, envs_for(&config)?.as_ref())?;
     let (resume, note) = match run.latest_checkpoint()? {
         Some((checkpoint, state)) => {
             if state.step >= config.run.steps {
