@@ -9,9 +9,11 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 PY_DIR=.deps/py
-PY_PACKAGES=("gymnasium[mujoco]==1.4.0" "mujoco==3.17.0" "numpy>=2" "h5py==3.16.0" "minari[hdf5]==0.5.4" "pillow")
+# pytest runs the Python package's tests (python/tests); tqdm draws loop_rl.train's progress bar;
+# moviepy is what Gymnasium's RecordVideo writes videos with.
+PY_PACKAGES=("gymnasium[mujoco]==1.4.0" "mujoco==3.17.0" "numpy>=2" "h5py==3.16.0" "minari[hdf5]==0.5.4" "pillow" "pytest==8.4.2" "tqdm==4.67.1" "moviepy==2.2.1")
 
-if ! PYTHONPATH=$PY_DIR python3 -c "import gymnasium, mujoco, numpy, imageio, h5py, minari, PIL; assert gymnasium.__version__ == '1.4.0' and mujoco.__version__ == '3.17.0' and minari.__version__ == '0.5.4'" 2>/dev/null; then
+if ! PYTHONPATH=$PY_DIR python3 -c "import gymnasium, mujoco, numpy, imageio, h5py, minari, PIL, pytest, tqdm, moviepy; assert gymnasium.__version__ == '1.4.0' and mujoco.__version__ == '3.17.0' and minari.__version__ == '0.5.4' and pytest.__version__ == '8.4.2'" 2>/dev/null; then
   echo "setup: installing ${PY_PACKAGES[*]} into $PY_DIR"
   python3 -m pip install --quiet --disable-pip-version-check --target "$PY_DIR" --upgrade "${PY_PACKAGES[@]}"
 fi
@@ -97,8 +99,21 @@ if ! ldconfig -p 2>/dev/null | grep -q 'libEGL_mesa.so.0' || ! ldconfig -p 2>/de
   fi
 fi
 
+# maturin builds the Python package (python/, the extension crates/loop-py); it gets a directory
+# of its own because pip --target does not add to an existing bin/.
+MATURIN_VERSION=1.16.0
+if ! .deps/maturin/bin/maturin --version 2>/dev/null | grep -q "maturin $MATURIN_VERSION"; then
+  echo "setup: installing maturin==$MATURIN_VERSION into .deps/maturin"
+  python3 -m pip install --quiet --disable-pip-version-check --target .deps/maturin --upgrade "maturin==$MATURIN_VERSION"
+fi
+
 for component in rustfmt clippy; do
   if ! cargo "${component/rustfmt/fmt}" --version >/dev/null 2>&1; then
     rustup component add "$component"
   fi
 done
+
+# The Python package `loop_rl` into .deps/py (PYTHONPATH=.deps/py python3 -c "import loop_rl"):
+# cargo rebuilds the extension only when the Rust sources changed.
+echo "setup: building the Python package loop_rl into $PY_DIR"
+scripts/build-python.sh

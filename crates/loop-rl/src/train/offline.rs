@@ -242,9 +242,9 @@ pub fn train_offline_with(
     progress.finish();
     if summary.interrupted {
         progress.line(&format!(
-            "interrupted after {} gradient steps; checkpoint saved, continue with `loop-rl train --resume {}`",
+            "interrupted after {} gradient steps; checkpoint saved, continue with `{}`",
             summary.steps,
-            run.path.display()
+            run.resume_command()
         ));
     }
     Ok(summary)

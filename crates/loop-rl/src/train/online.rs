@@ -76,9 +76,9 @@ pub fn build_env(config: &Config) -> Result<Box<dyn Env>> {
 pub(super) fn at_step(e: Error, step: usize, run: &RunDir) -> Error {
     let kept = match run.latest_checkpoint() {
         Ok(Some((dir, _))) => format!(
-            "the last good checkpoint, {}, is kept (`loop-rl train --resume {}` continues from it)",
+            "the last good checkpoint, {}, is kept (`{}` continues from it)",
             dir.display(),
-            run.path.display()
+            run.resume_command()
         ),
         _ => "no checkpoint was written".into(),
     };
@@ -317,9 +317,9 @@ pub fn train_online_with(
     progress.finish();
     if summary.interrupted {
         progress.line(&format!(
-            "interrupted after {} steps; checkpoint saved, continue with `loop-rl train --resume {}`",
+            "interrupted after {} steps; checkpoint saved, continue with `{}`",
             summary.steps,
-            run.path.display()
+            run.resume_command()
         ));
     }
     Ok(summary)

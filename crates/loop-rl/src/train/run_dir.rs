@@ -85,6 +85,23 @@ fn identity(config: &Config, config_text: &str) -> RunIdentity {
 }
 
 impl RunDir {
+    /// How to continue this run: the CLI's `--resume`, or, for a run on a Python environment
+    /// (which only the Python package can step), `loop_rl.train`'s `resume=`.
+    pub fn resume_command(&self) -> String {
+        if self
+            .identity
+            .env_id
+            .starts_with(super::envs::FOREIGN_PREFIX)
+        {
+            format!(
+                "loop_rl.train(env, resume={:?})",
+                self.path.display().to_string()
+            )
+        } else {
+            format!("loop-rl train --resume {}", self.path.display())
+        }
+    }
+
     /// Creates the directory (or uses an empty existing one), locks it and writes
     /// `config.toml`. A directory whose run never wrote a checkpoint and has the same config is
     /// taken over (the start failed or was killed: it starts again from step 0).
