@@ -5,10 +5,11 @@ for loop-rl's own SAC. Only the steps after ``--warmup`` are timed; the default 
 ``learning_starts + 500``, so the timed window holds nothing but steps that are each followed
 by a gradient update (no uniform-random start phase, no first-update overheads).
 
-How to run (PyTorch and stable-baselines3 live in /work/benchpy; gymnasium 1.4.0, mujoco and
-numpy are the project's own, in .deps/py)::
+How to run (``scripts/bench_python.sh`` installs PyTorch and stable-baselines3 into .deps/bench
+and runs this from ``bindings.py``; gymnasium 1.4.0, mujoco and numpy are the project's own, in
+.deps/py)::
 
-    PYTHONPATH=/work/benchpy:/work/main/.deps/py python3 python/benches/sb3_sac.py --steps 3000
+    PYTHONPATH=.deps/bench:.deps/py python3 python/benches/sb3_sac.py --steps 3000
 
 It prints one JSON line, e.g.::
 
