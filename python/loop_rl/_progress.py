@@ -23,7 +23,6 @@ class Callbacks:
     def begin(self, first_step: int, total: int) -> None:
         """The run starts at ``first_step`` (a resumed run's checkpoint) of ``total``."""
         self.last = first_step
-        title = self.title
         if self.show:
             try:
                 from tqdm.auto import tqdm
@@ -31,10 +30,10 @@ class Callbacks:
                 tqdm = None
             if tqdm is not None:
                 self.bar = tqdm(
-                    total=total, initial=first_step, desc=title, unit="step", dynamic_ncols=True
+                    total=total, initial=first_step, desc=self.title, unit="step", dynamic_ncols=True
                 )
         if self.show and self.bar is None:
-            print(f"{title}: {total} steps", file=sys.stderr, flush=True)
+            print(f"{self.title}: {total} steps", file=sys.stderr, flush=True)
 
     def progress(self, step: int) -> None:
         if self.bar is not None and step > self.last:

@@ -15,6 +15,7 @@ import numpy as np
 
 from . import _core
 from ._adapter import EnvAdapter
+from .data import _cast
 from ._metrics import read_metrics
 from ._progress import Callbacks
 from .envs import NAMESPACE, task_ids
@@ -69,20 +70,9 @@ def _eval_copy(env: gymnasium.Env) -> gymnasium.Env:
 
 def _dataset_file(data: Mapping[str, Any], out: Optional[Path]) -> Path:
     """A dict dataset written once as .npz (named by its content), so that resume finds it."""
-    keys = ["observations", "actions", "rewards", "terminals", "timeouts", "next_observations"]
-    cast = {
-        "observations": np.float32,
-        "actions": np.float32,
-        "rewards": np.float32,
-        "next_observations": np.float32,
-        "terminals": np.bool_,
-        "timeouts": np.bool_,
-    }
-    arrays = {}
-    for k in keys:
-        if k in data:
-            arrays[k] = np.ascontiguousarray(np.asarray(data[k]).astype(cast[k], copy=False))
-        elif k not in ("timeouts", "next_observations"):
+    arrays = _cast(data)
+    for k in ("observations", "actions", "rewards", "terminals"):
+        if k not in arrays:
             raise KeyError(
                 f"the dataset dict has no {k!r}: D4RL's layout has observations, actions, "
                 "rewards, terminals, timeouts (and optionally next_observations)"
@@ -220,7 +210,6 @@ def train(
     try:
         summary = _core.train(
             flags=flags,
-            overrides=[],
             preset=preset,
             config_file=str(config_file) if config_file is not None else None,
             out=str(out_path) if out_path is not None else None,

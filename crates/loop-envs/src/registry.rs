@@ -104,6 +104,11 @@ pub fn entry(id: &str) -> Result<Entry, EnvError> {
         })
 }
 
+/// Whether the registered task `id` has a safety cost (false for an unknown id).
+pub fn has_cost(id: &str) -> bool {
+    entry(id).is_ok_and(|e| e.cost)
+}
+
 /// The task without wrappers (no time limit).
 pub fn make_raw(id: &str) -> Result<Box<dyn Env>, EnvError> {
     (entry(id)?.build)()

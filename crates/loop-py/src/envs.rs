@@ -61,10 +61,6 @@ impl FailureSlot {
     }
 }
 
-fn foreign(text: String) -> EnvError {
-    EnvError::Foreign(text)
-}
-
 /// A registered task, stepped from Python (`loop_rl.envs.LoopEnv`): without its time limit,
 /// which Gymnasium's `TimeLimit` adds from the registration.
 #[pyclass(unsendable, module = "loop_rl._core")]
@@ -312,7 +308,7 @@ impl PyEnv {
     /// learner planned) stops the run before the environment is stepped again.
     fn earlier_failure(&self) -> Result<(), EnvError> {
         match self.failure.text() {
-            Some(text) => Err(foreign(text)),
+            Some(text) => Err(EnvError::Foreign(text)),
             None => Ok(()),
         }
     }
@@ -341,7 +337,7 @@ impl Env for PyEnv {
                 .bind(py)
                 .call_method1("reset", (seed,))
                 .and_then(|obs| Ok(obs.extract::<PyReadonlyArray1<f64>>()?.as_slice()?.to_vec()));
-            out.map_err(|e| foreign(self.failure.record(py, e)))
+            out.map_err(|e| EnvError::Foreign(self.failure.record(py, e)))
         })
     }
 
@@ -369,7 +365,7 @@ impl Env for PyEnv {
                         truncated,
                     })
                 });
-            out.map_err(|e| foreign(self.failure.record(py, e)))
+            out.map_err(|e| EnvError::Foreign(self.failure.record(py, e)))
         })
     }
 

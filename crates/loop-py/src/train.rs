@@ -159,12 +159,11 @@ fn env_source(
 
 /// Trains one run and returns its summary; see `loop_rl.train` for the arguments.
 #[pyfunction]
-#[pyo3(signature = (*, flags, overrides, preset, config_file, out, resume, steps, with_buffer, adapters, callbacks, stop, poll_s))]
+#[pyo3(signature = (*, flags, preset, config_file, out, resume, steps, with_buffer, adapters, callbacks, stop, poll_s))]
 #[allow(clippy::too_many_arguments)]
 pub fn train<'py>(
     py: Python<'py>,
     flags: Vec<(String, Bound<'py, PyAny>)>,
-    overrides: Vec<String>,
     preset: Option<String>,
     config_file: Option<PathBuf>,
     out: Option<PathBuf>,
@@ -177,13 +176,17 @@ pub fn train<'py>(
     poll_s: f64,
 ) -> PyResult<Bound<'py, PyDict>> {
     let failure = FailureSlot::default();
-    let start = match &resume {
+    // A new run checks and trains on one source; a resumed one makes its source from the run's
+    // own config (once to check it, once to train).
+    let (start, envs) = match &resume {
         Some(dir) => {
             let adapters = adapters.as_ref();
-            lt::start_resume_with(dir, steps, with_buffer, &|config| {
+            let start = lt::start_resume_with(dir, steps, with_buffer, &|config| {
                 env_source(config, adapters, &failure).map_err(|e| Error::Input(e.to_string()))
             })
-            .py_err()?
+            .py_err()?;
+            let envs = env_source(&start.config, adapters, &failure)?;
+            (start, envs)
         }
         None => {
             let mut toml_flags = Vec::with_capacity(flags.len());
@@ -194,15 +197,17 @@ pub fn train<'py>(
                 preset,
                 file: config_file,
                 flags: toml_flags,
-                overrides,
+                overrides: Vec::new(),
             };
             let config = lt::resolve(&layers).py_err()?.config;
             let out = out.unwrap_or_else(|| run_dir::default_path(&config));
             let envs = env_source(&config, adapters.as_ref(), &failure)?;
-            lt::start_new_with(config, &out, envs.as_ref()).py_err()?
+            (
+                lt::start_new_with(config, &out, envs.as_ref()).py_err()?,
+                envs,
+            )
         }
     };
-    let envs = env_source(&start.config, adapters.as_ref(), &failure)?;
     let note = start.note.clone();
     let first_step = start.resume.as_ref().map_or(0, |r| r.state.step);
     callbacks.call_method1("begin", (first_step, start.config.run.steps))?;

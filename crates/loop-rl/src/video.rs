@@ -311,9 +311,7 @@ fn record<P: FnMut(&[f64], bool, &mut [f32]) -> Result<()>>(
     };
     let fps = task_fps / every as f64;
     let limit = env.spec().max_episode_steps;
-    let has_cost = loop_envs::registry::entry(&id)
-        .map(|e| e.cost)
-        .unwrap_or(false);
+    let has_cost = loop_envs::registry::has_cost(&id);
     let mut action = vec![0f32; env.spec().act_dim()];
     let size = renderer.size();
     let mut result = Recorded {

@@ -55,9 +55,7 @@ impl EnvSource for RegistryEnvs {
         Ok(loop_envs::make(&self.id)?)
     }
     fn has_cost(&self) -> bool {
-        loop_envs::registry::entry(&self.id)
-            .map(|e| e.cost)
-            .unwrap_or(false)
+        loop_envs::registry::has_cost(&self.id)
     }
 }
 
