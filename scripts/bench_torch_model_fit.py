@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""PyTorch side of loop-rl's `model_fit` benchmark (crates/loop-rl/benches/model_fit.rs).
+"""PyTorch side of `loop-rl bench fit` (crates/loop-rl/src/bench_fit.rs; scripts/bench_fit.sh runs both).
 
 The same training as `DynamicsModel::fit` (spec §2.3), written the way the PETS/LOOP PyTorch code
 writes it (eager, float32, CPU): E members with weights [E, in, out] (one baddbmm per layer),
@@ -9,7 +9,7 @@ loss, Adam lr 1e-3, batch 256, a random 20 % hold-out (capped at 5000 rows), inp
 on the training split, each member its own shuffle, early stopping when no member improves its
 hold-out MSE by more than 1 % for 5 epochs, the best weights restored.
 
-Reads the raw float32 files that the Rust benchmark writes (DIR/meta.json, obs.f32, actions.f32,
+Reads the raw float32 files that `loop-rl bench fit --write-data DIR` writes (DIR/meta.json, obs.f32, actions.f32,
 rewards.f32, next_obs.f32), so it needs torch only (no numpy). Prints one JSON object:
 {"fixed_epochs", "fixed_seconds", "seconds_per_epoch", "fit_epochs", "fit_seconds",
 "fit_seconds_per_epoch", "elite_holdout_mse"}. Threads are pinned with --threads (default 2).

@@ -14,6 +14,7 @@
 pub mod actor;
 pub mod critic;
 pub mod ensemble;
+pub mod fit_step;
 pub mod gaussian;
 pub mod kernels;
 pub mod layers;
@@ -27,6 +28,7 @@ pub use actor::{PolicySample, TanhGaussian};
 pub use candle_core::{DType, Device, Tensor, Var};
 pub use critic::TwinQ;
 pub use ensemble::EnsembleMlp;
+pub use fit_step::{EnsembleFitStep, FitPath};
 pub use gaussian::DiagGaussian;
 pub use layers::{InferenceWorkspace, LayerStack};
 pub use loss::{LogVarBounds, gaussian_nll};

@@ -131,81 +131,133 @@ impl Adam {
     /// One step with the gradients in `grads`.
     pub fn step(&mut self, grads: &GradStore) -> Result<()> {
         self.steps += 1;
-        let c = self.cfg;
         let t = self.steps as i32;
-        let bc1 = 1.0 - c.beta1.powi(t);
-        let bc2 = 1.0 - c.beta2.powi(t);
+        let c = self.cfg;
         for slot in &mut self.slots {
             let Some(g) = grads.get(slot.var.as_tensor()) else {
                 continue;
             };
-            let (wd, dwd) = if c.decoupled {
-                (0.0, slot.decay)
-            } else {
-                (slot.decay, 0.0)
-            };
             let fused = use_fused(slot.var.as_tensor())
                 && !matches!(slot.state, Some(Moments::Tensor { .. }));
             if fused {
-                let n = slot.var.elem_count();
-                let Moments::Cpu { m, v } = slot.state.get_or_insert_with(|| Moments::Cpu {
-                    m: vec![0.0; n],
-                    v: vec![0.0; n],
-                }) else {
-                    unreachable!()
-                };
-                let step = crate::kernels::AdamStep {
-                    lr: c.lr as f32,
-                    beta1: c.beta1 as f32,
-                    beta2: c.beta2 as f32,
-                    eps: c.eps as f32,
-                    weight_decay: wd as f32,
-                    decoupled_decay: dwd as f32,
-                    bc1: bc1 as f32,
-                    bc2: bc2 as f32,
-                };
                 let g = g.contiguous()?;
-                with_slice(&g, "gradient", |gs| {
-                    slot.var.as_tensor().inplace_op1(&AdamOp {
-                        step,
-                        g: gs,
-                        m: RefCell::new(m),
-                        v: RefCell::new(v),
-                    })
-                })??;
+                with_slice(&g, "gradient", |gs| update_fused(slot, c, t, gs))??;
             } else {
-                let p = slot.var.as_tensor();
-                let state = slot.state.get_or_insert_with(|| Moments::Tensor {
-                    m: p.zeros_like().expect("zeros"),
-                    v: p.zeros_like().expect("zeros"),
-                });
-                let Moments::Tensor { m, v } = state else {
-                    return Err(Error::Config(
-                        "Adam: a variable moved between the fused and the generic path".into(),
-                    ));
-                };
-                let p = p.detach();
-                let g = if wd > 0.0 {
-                    (g + (&p * wd)?)?
-                } else {
-                    g.clone()
-                };
-                let m_new = ((&*m * c.beta1)? + (&g * (1.0 - c.beta1))?)?;
-                let v_new = ((&*v * c.beta2)? + (g.sqr()? * (1.0 - c.beta2))?)?;
-                let denom = ((v_new.sqrt()? / bc2.sqrt())? + c.eps)?;
-                let upd = ((&m_new / denom)? * (c.lr / bc1))?;
-                let p_dec = if dwd > 0.0 {
-                    (&p * (1.0 - c.lr * dwd))?
-                } else {
-                    p
-                };
-                slot.var.set(&(p_dec - upd)?)?;
-                *m = m_new;
-                *v = v_new;
+                update_generic(slot, c, t, g)?;
             }
         }
         Ok(())
     }
+
+    /// One step with gradients given as plain slices, `(variable, gradient)` in any order, for
+    /// callers that compute gradients without autograd (e.g. [`crate::EnsembleFitStep`]). The
+    /// same arithmetic as [`Adam::step`] on the fused path; CPU f32 variables only. Variables of
+    /// this optimiser that are not listed are left untouched.
+    pub fn step_slices(&mut self, grads: &[(&Var, &[f32])]) -> Result<()> {
+        for (var, g) in grads {
+            if !use_fused(var.as_tensor()) {
+                return Err(Error::Config(
+                    "Adam::step_slices needs CPU f32 variables (use Adam::step elsewhere)".into(),
+                ));
+            }
+            if g.len() != var.elem_count() {
+                return Err(Error::Config(format!(
+                    "Adam::step_slices: a gradient of {} values for a variable of shape {:?}",
+                    g.len(),
+                    var.dims()
+                )));
+            }
+        }
+        self.steps += 1;
+        let t = self.steps as i32;
+        let c = self.cfg;
+        for slot in &mut self.slots {
+            let Some((_, g)) = grads.iter().find(|(v, _)| v.id() == slot.var.id()) else {
+                continue;
+            };
+            if matches!(slot.state, Some(Moments::Tensor { .. })) {
+                return Err(Error::Config(
+                    "Adam: a variable moved between the fused and the generic path".into(),
+                ));
+            }
+            update_fused(slot, c, t, g)?;
+        }
+        Ok(())
+    }
+}
+
+/// `(L2 decay added to the gradient, decoupled decay)` of a slot.
+fn decays(c: AdamConfig, slot: &Slot) -> (f64, f64) {
+    if c.decoupled {
+        (0.0, slot.decay)
+    } else {
+        (slot.decay, 0.0)
+    }
+}
+
+/// Step `t` of one CPU f32 slot with gradient `g`: moments as plain vectors, one fused pass.
+fn update_fused(slot: &mut Slot, c: AdamConfig, t: i32, g: &[f32]) -> Result<()> {
+    let (wd, dwd) = decays(c, slot);
+    let n = slot.var.elem_count();
+    let Moments::Cpu { m, v } = slot.state.get_or_insert_with(|| Moments::Cpu {
+        m: vec![0.0; n],
+        v: vec![0.0; n],
+    }) else {
+        unreachable!("the callers route tensor moments to update_generic")
+    };
+    let step = crate::kernels::AdamStep {
+        lr: c.lr as f32,
+        beta1: c.beta1 as f32,
+        beta2: c.beta2 as f32,
+        eps: c.eps as f32,
+        weight_decay: wd as f32,
+        decoupled_decay: dwd as f32,
+        bc1: (1.0 - c.beta1.powi(t)) as f32,
+        bc2: (1.0 - c.beta2.powi(t)) as f32,
+    };
+    slot.var.as_tensor().inplace_op1(&AdamOp {
+        step,
+        g,
+        m: RefCell::new(m),
+        v: RefCell::new(v),
+    })?;
+    Ok(())
+}
+
+/// Step `t` of one slot with candle's generic ops (CUDA, other dtypes).
+fn update_generic(slot: &mut Slot, c: AdamConfig, t: i32, g: &Tensor) -> Result<()> {
+    let (wd, dwd) = decays(c, slot);
+    let bc1 = 1.0 - c.beta1.powi(t);
+    let bc2 = 1.0 - c.beta2.powi(t);
+    let p = slot.var.as_tensor();
+    let state = slot.state.get_or_insert_with(|| Moments::Tensor {
+        m: p.zeros_like().expect("zeros"),
+        v: p.zeros_like().expect("zeros"),
+    });
+    let Moments::Tensor { m, v } = state else {
+        return Err(Error::Config(
+            "Adam: a variable moved between the fused and the generic path".into(),
+        ));
+    };
+    let p = p.detach();
+    let g = if wd > 0.0 {
+        (g + (&p * wd)?)?
+    } else {
+        g.clone()
+    };
+    let m_new = ((&*m * c.beta1)? + (&g * (1.0 - c.beta1))?)?;
+    let v_new = ((&*v * c.beta2)? + (g.sqr()? * (1.0 - c.beta2))?)?;
+    let denom = ((v_new.sqrt()? / bc2.sqrt())? + c.eps)?;
+    let upd = ((&m_new / denom)? * (c.lr / bc1))?;
+    let p_dec = if dwd > 0.0 {
+        (&p * (1.0 - c.lr * dwd))?
+    } else {
+        p
+    };
+    slot.var.set(&(p_dec - upd)?)?;
+    *m = m_new;
+    *v = v_new;
+    Ok(())
 }
 
 struct AdamOp<'a> {

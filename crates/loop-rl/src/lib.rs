@@ -4,6 +4,7 @@
 //! evaluation and reports. Environments live in `loop-envs`, networks in `loop-nn`.
 
 pub mod agents;
+pub mod bench_fit;
 pub mod bench_plan;
 pub mod buffer;
 pub mod config;

@@ -5,7 +5,7 @@ use std::path::Path;
 
 use loop_nn::kernels::{fast_exp, fast_softplus};
 use loop_nn::{
-    Activation, Adam, AdamConfig, Device, EnsembleMlp, InferenceWorkspace, LogVarBounds,
+    Activation, Adam, AdamConfig, Device, EnsembleMlp, FitPath, InferenceWorkspace, LogVarBounds,
     ParamGroup, Params, Tensor, init_rng,
 };
 use rand::Rng;
@@ -67,6 +67,8 @@ pub struct DynamicsModel {
     pub(crate) opt: Option<Adam>,
     /// Training calls so far.
     pub(crate) calls: u64,
+    /// The implementation of the training step (the fused one unless a benchmark asks).
+    pub(crate) fit_path: FitPath,
 }
 
 impl std::fmt::Debug for DynamicsModel {
@@ -221,6 +223,7 @@ impl DynamicsModel {
             holdout_mse: Vec::new(),
             opt: None,
             calls: 0,
+            fit_path: FitPath::Fused,
         };
         m.refresh_bounds()?;
         Ok(m)
@@ -271,6 +274,13 @@ impl DynamicsModel {
     /// Training calls so far.
     pub fn training_calls(&self) -> u64 {
         self.calls
+    }
+
+    /// Which implementation of the training step [`DynamicsModel::fit`] runs: the fused one
+    /// (the default) or the autograd reference, which computes the same bits more slowly (for
+    /// benchmarks and tests).
+    pub fn set_fit_path(&mut self, path: FitPath) {
+        self.fit_path = path;
     }
 
     /// A workspace already large enough for `rows` rows per member (so even the first call

@@ -3,7 +3,7 @@
 
 use std::time::Instant;
 
-use loop_nn::{Device, InferenceWorkspace, Tensor, gaussian_nll};
+use loop_nn::{Device, EnsembleFitStep, InferenceWorkspace, Tensor};
 use rand::Rng;
 use rand::seq::SliceRandom;
 
@@ -165,6 +165,7 @@ impl DynamicsModel {
         let mut xb = vec![0f32; e * bs * k];
         let mut yb = vec![0f32; e * bs * d];
         let mut updates = 0usize;
+        let mut step = EnsembleFitStep::with_path(self.fit_path);
         // `model.max_updates` (0: no budget) spent?
         let spent = |updates: usize| cfg.max_updates > 0 && updates >= cfg.max_updates;
         // `model.max_epochs = 0`: no cap, early stopping alone ends the fit (the appendix).
@@ -191,7 +192,8 @@ impl DynamicsModel {
                         yb[yo..yo + d].copy_from_slice(&y[i * d..(i + 1) * d]);
                     }
                 }
-                let loss = self.train_step(&xb[..e * rows * k], &yb[..e * rows * d], rows)?;
+                let loss =
+                    self.train_step(&mut step, &xb[..e * rows * k], &yb[..e * rows * d], rows)?;
                 loss_sum += loss;
                 batches += 1;
                 updates += 1;
@@ -289,23 +291,18 @@ impl DynamicsModel {
     }
 
     /// One Adam step on a minibatch `[E, rows, in]` (standardised) / `[E, rows, D]`; returns the
-    /// loss (NLL summed over members).
-    fn train_step(&mut self, xb: &[f32], yb: &[f32], rows: usize) -> Result<f64> {
-        let e = self.members();
-        let (k, d) = (self.net.in_dim(), self.target_dim());
-        let net = &self.net;
-        let bounds = &self.bounds;
+    /// loss (NLL summed over members). `step` holds the fused step's buffers across calls.
+    fn train_step(
+        &mut self,
+        step: &mut EnsembleFitStep,
+        xb: &[f32],
+        yb: &[f32],
+        rows: usize,
+    ) -> Result<f64> {
         let opt = self.opt.as_mut().expect("optimizer is created by fit");
-        let mut f = || -> loop_nn::Result<f64> {
-            let x = Tensor::from_slice(xb, (e, rows, k), &Device::Cpu)?;
-            let y = Tensor::from_slice(yb, (e, rows, d), &Device::Cpu)?;
-            let out = net.forward(&x)?;
-            let loss = gaussian_nll(&out, &y, bounds)?;
-            let value = loss.to_scalar::<f32>()? as f64;
-            opt.backward_step(&loss)?;
-            Ok(value)
-        };
-        let v = f().map_err(Error::Model)?;
+        let v = step
+            .train_step(&self.net, &self.bounds, opt, xb, yb, rows)
+            .map_err(Error::Model)? as f64;
         if !v.is_finite() {
             return Err(Error::Input(format!(
                 "model training diverged (loss {v}); check the data for non-finite or huge values, or lower model.lr"
