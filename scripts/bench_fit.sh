@@ -10,9 +10,8 @@
 #
 #   scripts/bench_fit.sh [ROUNDS] [ROWS] [OBS,ACT]    (default 3 rounds, 50000 rows, 17,6)
 #
-# PyTorch is not a project dependency: install it outside the repository and set
-# TORCH_PYTHONPATH (default .deps/bench, where scripts/bench_python.sh installs it). Without torch
-# that column is skipped. $THREADS threads on every side (default 2); PyTorch's OpenMP threads
+# PyTorch is not a project dependency: scripts/bench_deps.sh installs it into .deps/bench, or
+# point TORCH_PYTHONPATH at another install. $THREADS threads on every side (default 2); PyTorch's OpenMP threads
 # wait passively (the stronger baseline on a busy machine). EPOCHS (default 3) per timed fit.
 # The machine is shared: compare the ratios within a round and their spread, not absolute times.
 set -euo pipefail
@@ -23,7 +22,9 @@ DIMS=${3:-17,6}
 EPOCHS=${EPOCHS:-3}
 THREADS=${THREADS:-2}
 TARGET=${CARGO_TARGET_DIR:-target}
-TORCH_PYTHONPATH=${TORCH_PYTHONPATH:-.deps/bench}
+# Without TORCH_PYTHONPATH: PyTorch from .deps/bench, installed there if missing.
+if [ -z "${TORCH_PYTHONPATH:-}" ]; then scripts/bench_deps.sh; fi
+TORCH_PYTHONPATH=$(realpath -m "${TORCH_PYTHONPATH:-.deps/bench}")
 export RAYON_NUM_THREADS=$THREADS
 
 cargo build --release -p loop-rl --bin loop-rl >/dev/null 2>&1 || cargo build --release -p loop-rl --bin loop-rl

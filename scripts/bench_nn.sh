@@ -4,9 +4,9 @@
 #
 #   scripts/bench_nn.sh [ROUNDS]          (default 2 rounds)
 #
-# PyTorch is not a project dependency: install it outside the repository, e.g.
-#   pip install --target /work/torch-py torch==2.15.0
-# and set TORCH_PYTHONPATH (default /work/torch-py). Without torch only our side is printed.
+# PyTorch is not a project dependency: scripts/bench_deps.sh installs it into .deps/bench, or
+# point TORCH_PYTHONPATH at another install.
+# Without torch only our side is printed.
 # Both sides run with $THREADS threads (default 2) and the same glibc malloc settings (BENCH_GLIBC_TUNABLES, which
 # keep freed buffers in the heap instead of returning them to the kernel; set it empty to use
 # glibc's defaults). PyTorch's OpenMP threads wait passively (OMP_WAIT_POLICY=PASSIVE, override
@@ -18,7 +18,9 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 ROUNDS=${1:-2}
 TARGET=${CARGO_TARGET_DIR:-target}
-TORCH_PYTHONPATH=${TORCH_PYTHONPATH:-/work/torch-py}
+# Without TORCH_PYTHONPATH: PyTorch from .deps/bench, installed there if missing.
+if [ -z "${TORCH_PYTHONPATH:-}" ]; then scripts/bench_deps.sh; fi
+TORCH_PYTHONPATH=$(realpath -m "${TORCH_PYTHONPATH:-.deps/bench}")
 THREADS=${THREADS:-2}
 export RAYON_NUM_THREADS=$THREADS
 export GLIBC_TUNABLES=${BENCH_GLIBC_TUNABLES-glibc.malloc.mmap_threshold=268435456:glibc.malloc.trim_threshold=536870912}

@@ -1,12 +1,12 @@
 #!/usr/bin/env bash
 # `loop-rl bench plan` (ARC, Table 3 settings, random networks) and the same planner arithmetic in
-# PyTorch (scripts/bench_torch_plan.py), back to back in each round; prints both and the ratio.
+# PyTorch (scripts/bench_torch_plan.py), back to back in each round; prints both, the ratio, and
+# our GFLOP/s beside this machine's matmul ceiling (a 1024^2 sgemm, measured by the same run).
 #
 #   scripts/bench_plan.sh [ROUNDS] [OBS,ACT]      (default 3 rounds, 17,6 = HalfCheetah)
 #
-# PyTorch is not a project dependency: install it outside the repository and set
-# TORCH_PYTHONPATH (default /work/torch-py). Without torch only our side is printed. Both sides
-# run with $THREADS threads (default 2) and the same glibc malloc settings as scripts/bench_nn.sh;
+# PyTorch is not a project dependency: scripts/bench_deps.sh installs it into .deps/bench, or
+# point TORCH_PYTHONPATH at another install. Both sides run with $THREADS threads (default 2) and the same glibc malloc settings as scripts/bench_nn.sh;
 # PyTorch's OpenMP threads wait passively (OMP_WAIT_POLICY=PASSIVE), the stronger baseline on a
 # busy machine. The machine is shared: compare the ratio within a round and its spread across
 # rounds, not absolute numbers across runs.
@@ -15,7 +15,9 @@ cd "$(dirname "$0")/.."
 ROUNDS=${1:-3}
 DIMS=${2:-17,6}
 TARGET=${CARGO_TARGET_DIR:-target}
-TORCH_PYTHONPATH=${TORCH_PYTHONPATH:-/work/torch-py}
+# Without TORCH_PYTHONPATH: PyTorch from .deps/bench, installed there if missing.
+if [ -z "${TORCH_PYTHONPATH:-}" ]; then scripts/bench_deps.sh; fi
+TORCH_PYTHONPATH=$(realpath -m "${TORCH_PYTHONPATH:-.deps/bench}")
 THREADS=${THREADS:-2}
 export RAYON_NUM_THREADS=$THREADS
 export GLIBC_TUNABLES=${BENCH_GLIBC_TUNABLES-glibc.malloc.mmap_threshold=268435456:glibc.malloc.trim_threshold=536870912}
@@ -40,10 +42,11 @@ python3 - "$OUT" "$ROUNDS" "$have_torch" <<'PY'
 import json, os, statistics, sys
 out, rounds, have_torch = sys.argv[1], int(sys.argv[2]), sys.argv[3] == "1"
 ratios = []
-print(f"{'round':>5} {'ours hz':>8} {'ours ms':>8} {'GFLOP/s':>8} {'torch hz':>9} {'torch ms':>9} {'ours/torch time':>16}")
+print(f"{'round':>5} {'ours hz':>8} {'ours ms':>8} {'GFLOP/s':>8} {'ceiling':>8} {'% ceil':>6} {'torch hz':>9} {'torch ms':>9} {'ours/torch time':>16}")
 for r in range(1, rounds + 1):
     o = json.load(open(os.path.join(out, f"ours.{r}.json")))
-    line = f"{r:>5} {o['hz']:>8.2f} {o['ms_per_call']:>8.1f} {o['gflops']:>8.1f}"
+    line = (f"{r:>5} {o['hz']:>8.2f} {o['ms_per_call']:>8.1f} {o['gflops']:>8.1f}"
+            f" {o['matmul_ceiling_gflops']:>8.1f} {100 * o['ceiling_fraction']:>6.0f}")
     if have_torch:
         t = json.load(open(os.path.join(out, f"torch.{r}.json")))
         ratio = o["ms_per_call"] / t["ms_per_call"]

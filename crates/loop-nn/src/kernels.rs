@@ -166,6 +166,50 @@ unsafe fn mm(
     }
 }
 
+/// This machine's matmul ceiling: GFLOP/s of the best of `repeats` square `n`×`n`×`n` sgemms
+/// with `gemm` on the rayon pool's threads, the yardstick beside a benchmark's own GFLOP/s.
+pub fn matmul_ceiling_gflops(n: usize, repeats: usize) -> f64 {
+    let a: Vec<f32> = (0..n * n).map(|i| ((i % 13) as f32 - 6.0) * 0.01).collect();
+    let b: Vec<f32> = (0..n * n).map(|i| ((i % 7) as f32 - 3.0) * 0.01).collect();
+    let mut c = vec![0f32; n * n];
+    let threads = rayon::current_num_threads();
+    let mut best = f64::INFINITY;
+    for _ in 0..repeats.max(1) + 1 {
+        let t = std::time::Instant::now();
+        // SAFETY: a, b and c are n x n row-major buffers that live across the call.
+        unsafe {
+            gemm::gemm(
+                n,
+                n,
+                n,
+                c.as_mut_ptr(),
+                1,
+                n as isize,
+                false,
+                a.as_ptr(),
+                1,
+                n as isize,
+                b.as_ptr(),
+                1,
+                n as isize,
+                1.0,
+                1.0,
+                false,
+                false,
+                false,
+                if threads > 1 {
+                    Parallelism::Rayon(threads)
+                } else {
+                    Parallelism::None
+                },
+            )
+        };
+        best = best.min(t.elapsed().as_secs_f64());
+    }
+    std::hint::black_box(&c);
+    2.0 * (n * n * n) as f64 / best / 1e9
+}
+
 // ---------------------------------------------------------------------------------------------
 // Elementwise math: branch-free so that the loops vectorise.
 

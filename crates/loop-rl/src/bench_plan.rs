@@ -4,7 +4,9 @@
 //! [`DynamicsModel`] (7 members, 4×200 SiLU, 23 → 2·(17 + 1) for HalfCheetah's 17 + 6 dims) with
 //! random weights and a random input normaliser, planned through its 5 elites by
 //! [`ModelDynamics`] exactly as training plans; 256×256 actor and twin critic. The first model
-//! step is evaluated once per (member, candidate) and sampled once per particle.
+//! step is evaluated once per (member, candidate) and sampled once per particle. Beside its
+//! GFLOP/s it prints this machine's matmul ceiling, measured in the same run
+//! ([`loop_nn::kernels::matmul_ceiling_gflops`]: a 1024² sgemm on the same threads).
 
 use crate::config::{ModelConfig, PlannerConfig};
 use crate::error::{Error, Result};
@@ -122,6 +124,8 @@ pub fn bench_plan(obs_dim: usize, act_dim: usize, json: bool) -> Result<()> {
         &hidden,
     );
     let (hz, ms, gflops) = (1.0 / median, median * 1e3, flops / median / 1e9);
+    // The yardstick, measured in the same run (the machines are shared and differ 2x).
+    let ceiling = loop_nn::kernels::matmul_ceiling_gflops(1024, 10);
     let (p10, p90) = (
         times[times.len() / 10] * 1e3,
         times[times.len() * 9 / 10] * 1e3,
@@ -147,6 +151,8 @@ pub fn bench_plan(obs_dim: usize, act_dim: usize, json: bool) -> Result<()> {
                 "ms_p90": p90,
                 "gflop_per_call": flops / 1e9,
                 "gflops": gflops,
+                "matmul_ceiling_gflops": ceiling,
+                "ceiling_fraction": gflops / ceiling,
                 "threads": rayon::current_num_threads(),
                 "checksum": checksum,
             })
@@ -165,8 +171,10 @@ pub fn bench_plan(obs_dim: usize, act_dim: usize, json: bool) -> Result<()> {
         println!("hz           {hz:.2}");
         println!("ms_per_call  {ms:.2}  (p10 {p10:.2}, p90 {p90:.2})");
         println!(
-            "gflops       {gflops:.1}  ({:.2} GFLOP per call)",
-            flops / 1e9
+            "gflops       {gflops:.1}  ({:.2} GFLOP per call; {:.0} % of this machine's matmul ceiling, {ceiling:.1} GFLOP/s for a 1024² sgemm on {} threads)",
+            flops / 1e9,
+            100.0 * gflops / ceiling,
+            rayon::current_num_threads()
         );
     }
     Ok(())
