@@ -46,11 +46,12 @@ if [ -n "${BASE_REV:-}" ]; then
     mkdir -p "$WT/.deps" && ln -sfn "$PWD/.deps/mujoco" "$WT/.deps/mujoco"
     [ -f .deps/cargo-mujoco.toml ] && cp .deps/cargo-mujoco.toml "$WT/.deps/"
   fi
+  WT=$(realpath "$WT")
   if grep -q '"fit"\|Fit(BenchFitArgs)' "$WT/crates/loop-rl/src/bin/loop-rl/bench.rs" 2>/dev/null; then
     (cd "$WT" && CARGO_TARGET_DIR="$WT/target" cargo build --release -p loop-rl --bin loop-rl >/dev/null)
     base_cmd="base_bench_fit"
   else
-    (cd "$WT" && CARGO_TARGET_DIR="$WT/target" cargo bench -p loop-rl --bench model_fit --no-run >/dev/null 2>&1)
+    (cd "$WT" && CARGO_TARGET_DIR="$WT/target" cargo bench -p loop-rl --bench model_fit --no-run >/dev/null)
     base_cmd="base_model_fit"
   fi
 fi

@@ -132,7 +132,8 @@ impl Activation {
 /// Sets up threads for the fused kernels; call it first thing in `main`.
 ///
 /// The kernels split rows across rayon's global pool (`threads` workers, default: rayon's own
-/// choice, `RAYON_NUM_THREADS` or the core count). candle runs large elementwise ops on a second,
+/// choice, `RAYON_NUM_THREADS` or the core count); with `threads` given, the calling thread is
+/// one of them (no hand-off to a pool thread and back for every kernel it starts). candle runs large elementwise ops on a second,
 /// spinning pool of its own; on a small machine the two pools fight over the cores (measured:
 /// W2 41 ms vs 13 ms, W3 50 ms vs 27 ms on 2 busy cores), so unless `CANDLE_NUM_THREADS` is
 /// already set this sets it to 1, which makes candle run those ops on the calling thread.
@@ -149,6 +150,7 @@ pub unsafe fn init_threading(threads: Option<usize>) {
         // An already built global pool is kept (that is the only possible error).
         let _ = rayon::ThreadPoolBuilder::new()
             .num_threads(n)
+            .use_current_thread()
             .build_global();
     }
 }

@@ -211,9 +211,11 @@ pub fn train<'py>(
     let note = start.note.clone();
     let first_step = start.resume.as_ref().map_or(0, |r| r.state.step);
     callbacks.call_method1("begin", (first_step, start.config.run.steps))?;
-    // The first run of the process sizes the thread pool (rayon's is global and built once).
+    // The first run of the process sizes the thread pool (rayon's is global and built once);
+    // the calling thread is one of its workers (no hand-off per kernel).
     let _ = rayon::ThreadPoolBuilder::new()
         .num_threads(start.config.run.threads)
+        .use_current_thread()
         .build_global();
     let log = std::fs::File::create(start.run.log_file()).map_err(|e| {
         to_py(Error::Input(format!(

@@ -33,6 +33,8 @@ pub struct PredictWorkspace {
     x: Vec<f32>,
     out: Vec<f32>,
     infer: InferenceWorkspace,
+    /// The planner's N(0, 1) draws of one sampled step (see `ModelDynamics`).
+    pub(crate) noise: Vec<f32>,
 }
 
 impl PredictWorkspace {
@@ -81,6 +83,30 @@ impl std::fmt::Debug for DynamicsModel {
             .field("elites", &self.elites)
             .finish()
     }
+}
+
+/// Fewest rows worth splitting across threads (below, a block runs on the calling thread).
+const PAR_MIN_ROWS: usize = 512;
+
+/// `f(first_row, block)` over consecutive blocks of whole rows (`row_len` floats each) of `data`,
+/// one block per thread of the rayon pool once there are [`PAR_MIN_ROWS`] rows. Each row is
+/// seen once by the same code, so the result does not depend on the split.
+pub(crate) fn for_row_blocks(
+    data: &mut [f32],
+    row_len: usize,
+    f: impl Fn(usize, &mut [f32]) + Sync + Send,
+) {
+    let rows = data.len() / row_len.max(1);
+    let threads = rayon::current_num_threads();
+    if threads == 1 || rows < PAR_MIN_ROWS {
+        f(0, data);
+        return;
+    }
+    use rayon::prelude::*;
+    let per = rows.div_ceil(threads);
+    data.par_chunks_mut(per * row_len)
+        .enumerate()
+        .for_each(|(i, block)| f(i * per, block));
 }
 
 /// Checks the §2.3 hyperparameters that the model and trainer rely on. (The negated comparisons
@@ -291,6 +317,7 @@ impl DynamicsModel {
             x: vec![0.0; e * rows * self.net.in_dim()],
             out: vec![0.0; e * rows * self.net.out_dim()],
             infer: InferenceWorkspace::for_ensemble(&self.net, rows),
+            noise: Vec::new(),
         }
     }
 
@@ -396,7 +423,15 @@ impl DynamicsModel {
         if ws.out.len() < out_len {
             ws.out.resize(out_len, 0.0);
         }
-        self.normalise_into(obs, actions, &mut ws.x[..in_len]);
+        let k = od + ad;
+        for_row_blocks(&mut ws.x[..in_len], k, |first, block| {
+            let n = block.len() / k;
+            self.normalise_into(
+                &obs[first * od..(first + n) * od],
+                &actions[first * ad..(first + n) * ad],
+                block,
+            );
+        });
         net.infer(
             &ws.x[..in_len],
             rows,
@@ -406,13 +441,15 @@ impl DynamicsModel {
         )
         .map_err(Error::Model)?;
         let (lo, hi) = (&self.lo, &self.hi);
-        for row in ws.out[..out_len].chunks_exact_mut(2 * d) {
-            for j in 0..d {
-                let raw = row[d + j];
-                let lv = hi[j] - fast_softplus(hi[j] - raw);
-                row[d + j] = lo[j] + fast_softplus(lv - lo[j]);
+        for_row_blocks(&mut ws.out[..out_len], 2 * d, |_, block| {
+            for row in block.chunks_exact_mut(2 * d) {
+                for j in 0..d {
+                    let raw = row[d + j];
+                    let lv = hi[j] - fast_softplus(hi[j] - raw);
+                    row[d + j] = lo[j] + fast_softplus(lv - lo[j]);
+                }
             }
-        }
+        });
         Ok(&ws.out[..out_len])
     }
 

@@ -39,18 +39,18 @@ impl<'a> ModelDynamics<'a> {
         Ok(Self { model, members, ws })
     }
 
-    /// Draws `s + mean(Δs) + σ·ε` and `mean(r) + σ_r·ε` for one predicted row `y` (means, then
-    /// bounded log-variances) and state `s`; returns the reward.
-    fn sample(y: &[f32], s: &[f32], rng: &mut dyn RngCore, next: &mut [f32]) -> f32 {
+    /// `s + mean(Δs) + σ·ε` into `next` and `mean(r) + σ_r·ε_r` returned, for one predicted row
+    /// `y` (means, then bounded log-variances), state `s` and draws `eps` (`o` for the state, then
+    /// one for the reward).
+    #[inline]
+    fn sample(y: &[f32], s: &[f32], eps: &[f32], next: &mut [f32]) -> f32 {
         let d = y.len() / 2;
         let o = s.len();
         let (mean, lv) = y.split_at(d);
-        for (((x, sj), m), l) in next.iter_mut().zip(s).zip(mean).zip(lv) {
-            let eps: f32 = StandardNormal.sample(&mut *rng);
-            *x = sj + m + fast_exp(0.5 * l) * eps;
+        for ((((x, sj), m), l), e) in next.iter_mut().zip(s).zip(mean).zip(lv).zip(eps) {
+            *x = sj + m + fast_exp(0.5 * l) * e;
         }
-        let eps: f32 = StandardNormal.sample(&mut *rng);
-        mean[o] + fast_exp(0.5 * lv[o]) * eps
+        mean[o] + fast_exp(0.5 * lv[o]) * eps[o]
     }
 }
 
@@ -93,16 +93,46 @@ impl Dynamics for ModelDynamics<'_> {
         reward: &mut [f32],
     ) -> Result<bool> {
         let o = self.model.obs_dim();
+        let inputs = self.members() * rows;
+        let outputs = inputs * particles;
+        // The draws come first, in the order that output rows (input i, particle q at row
+        // i·P + q) consume them, so that the rows can then be computed on every thread.
+        let mut noise = std::mem::take(&mut self.ws.noise);
+        noise.resize(outputs * (o + 1), 0.0);
+        for v in noise.iter_mut() {
+            *v = StandardNormal.sample(&mut *rng);
+        }
         let dist = self
             .model
             .predict_distribution(self.members, obs, actions, rows, self.ws)?;
         let d2 = 2 * self.model.target_dim();
-        for (i, (y, s)) in dist.chunks_exact(d2).zip(obs.chunks_exact(o)).enumerate() {
-            for q in 0..particles {
-                let r = i * particles + q;
-                reward[r] = Self::sample(y, s, rng, &mut next_obs[r * o..(r + 1) * o]);
+        let next_obs = &mut next_obs[..outputs * o];
+        let reward = &mut reward[..outputs];
+        let fill = |first: usize, next: &mut [f32], rew: &mut [f32]| {
+            for (j, (x, r)) in next.chunks_exact_mut(o).zip(rew.iter_mut()).enumerate() {
+                let row = first + j;
+                let i = row / particles;
+                *r = Self::sample(
+                    &dist[i * d2..(i + 1) * d2],
+                    &obs[i * o..(i + 1) * o],
+                    &noise[row * (o + 1)..(row + 1) * (o + 1)],
+                    x,
+                );
             }
+        };
+        let threads = rayon::current_num_threads();
+        if threads == 1 || outputs < 512 {
+            fill(0, next_obs, reward);
+        } else {
+            use rayon::prelude::*;
+            let per = outputs.div_ceil(threads);
+            next_obs
+                .par_chunks_mut(per * o)
+                .zip(reward.par_chunks_mut(per))
+                .enumerate()
+                .for_each(|(b, (next, rew))| fill(b * per, next, rew));
         }
+        self.ws.noise = noise;
         Ok(true)
     }
 }

@@ -157,6 +157,13 @@ pub(crate) fn cmd_bench_fit(args: BenchFitArgs) -> anyhow::Result<()> {
 }
 
 pub(crate) fn cmd_bench(command: BenchCommand) -> anyhow::Result<()> {
+    // As a run sizes it: RAYON_NUM_THREADS, else every core.
+    let threads = std::env::var("RAYON_NUM_THREADS")
+        .ok()
+        .and_then(|v| v.parse::<usize>().ok())
+        .filter(|&n| n > 0)
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    crate::common::set_threads(threads)?;
     match command {
         BenchCommand::Plan(args) => cmd_bench_plan(args),
         BenchCommand::Fit(args) => cmd_bench_fit(args),

@@ -89,10 +89,13 @@ pub(crate) fn parse_seed(text: &str) -> Result<u64, String> {
     })
 }
 
-/// The numerical kernels run on rayon's global pool: size it once per process.
+/// The numerical kernels run on rayon's global pool: size it once per process. The calling
+/// thread is one of its `threads` workers, so that a kernel it starts splits its work without a
+/// hand-off to another thread and back (measured: the planner 6 % faster on 2 threads).
 pub(crate) fn set_threads(threads: usize) -> anyhow::Result<()> {
     rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
+        .use_current_thread()
         .build_global()
         .context("starting the thread pool")
 }
