@@ -2,7 +2,7 @@
 //! task's own rate (1 / [`Env::step_seconds`]), the episode's return (and cost, on tasks with one)
 //! written on the last frame. Formats by the file's extension:
 //!
-//! - `.gif`: encoded here (the `image` crate); browsers hold a GIF frame at least 20 ms, so a task
+//! - `.gif`: encoded here (the `gif` crate); browsers hold a GIF frame at least 20 ms, so a task
 //!   faster than 50 steps per second keeps every k-th frame (the smallest k that slows it to 50).
 //! - `.mp4`: H.264 by `ffmpeg` from `PATH` (Debian's `ffmpeg`), every frame.
 //! - `.png`: the last frame only, as a still.
@@ -14,8 +14,6 @@ use std::path::Path;
 use std::process::{Child, ChildStdin, Command, Stdio};
 use std::sync::{Arc, Mutex};
 
-use image::codecs::gif::{GifEncoder, Repeat};
-use image::{Delay, RgbImage, RgbaImage};
 use loop_envs::Env;
 use loop_envs::render::{Frame, Renderer};
 use ndarray::Array2;
@@ -90,27 +88,36 @@ impl Write for SharedFile {
 }
 
 struct GifSink {
-    encoder: GifEncoder<SharedFile>,
+    encoder: gif::Encoder<SharedFile>,
     file: SharedFile,
-    delay_ms: u32,
+    /// Centiseconds per frame (GIF's unit).
+    delay_cs: u16,
 }
+
+/// NeuQuant's sampling factor for the palette of each frame (1 best and slowest, 30 fastest).
+const GIF_QUANTIZER_SPEED: i32 = 20;
 
 impl Sink for GifSink {
     fn push(&mut self, frame: &Frame) -> Result<()> {
-        let rgb = RgbImage::from_raw(frame.width as u32, frame.height as u32, frame.rgb.clone())
-            .expect("a frame holds width × height × 3 bytes");
-        let rgba: RgbaImage = image::DynamicImage::ImageRgb8(rgb).into_rgba8();
-        let frame =
-            image::Frame::from_parts(rgba, 0, 0, Delay::from_numer_denom_ms(self.delay_ms, 1));
+        let mut f = gif::Frame::from_rgb_speed(
+            frame.width as u16,
+            frame.height as u16,
+            &frame.rgb,
+            GIF_QUANTIZER_SPEED,
+        );
+        f.delay = self.delay_cs;
         self.encoder
-            .encode_frame(frame)
+            .write_frame(&f)
             .map_err(|e| Error::Input(format!("GIF encoding failed: {e}")))
     }
     fn finish(self: Box<Self>) -> Result<()> {
         let GifSink {
             encoder, mut file, ..
         } = *self;
-        drop(encoder);
+        // Writes the trailer; the flush after it must still report a full disk.
+        encoder
+            .into_inner()
+            .map_err(|e| Error::Input(format!("GIF: {e}")))?;
         file.flush().map_err(|e| Error::Input(format!("GIF: {e}")))
     }
 }
@@ -157,15 +164,7 @@ impl Sink for PngSink {
     }
     fn finish(self: Box<Self>) -> Result<()> {
         let f = self.last.expect("at least the reset frame");
-        image::save_buffer_with_format(
-            &self.path,
-            &f.rgb,
-            f.width as u32,
-            f.height as u32,
-            image::ColorType::Rgb8,
-            image::ImageFormat::Png,
-        )
-        .map_err(|e| Error::Input(format!("PNG: {e}")))
+        write_png(&self.path, &f.rgb, f.width as u32, f.height as u32)
     }
 }
 
@@ -180,14 +179,14 @@ fn open_sink(
             let file = std::fs::File::create(tmp)
                 .map_err(|e| Error::Input(format!("{}: {e}", tmp.display())))?;
             let file = SharedFile(Arc::new(Mutex::new(std::io::BufWriter::new(file))));
-            let mut encoder = GifEncoder::new_with_speed(file.clone(), 20);
-            encoder
-                .set_repeat(Repeat::Infinite)
-                .map_err(|e| Error::Input(format!("GIF: {e}")))?;
+            let gif_err = |e: gif::EncodingError| Error::Input(format!("GIF: {e}"));
+            let mut encoder = gif::Encoder::new(file.clone(), size.0 as u16, size.1 as u16, &[])
+                .map_err(gif_err)?;
+            encoder.set_repeat(gif::Repeat::Infinite).map_err(gif_err)?;
             Box::new(GifSink {
                 encoder,
                 file,
-                delay_ms: (1000.0 / fps).round() as u32,
+                delay_cs: (100.0 / fps).round() as u16,
             })
         }
         VideoFormat::Mp4 => {
@@ -215,6 +214,22 @@ fn open_sink(
             last: None,
         }),
     })
+}
+
+/// `rgb` (`width` × `height` × 3 bytes) as an 8-bit RGB PNG file at `path`.
+pub(crate) fn write_png(path: &Path, rgb: &[u8], width: u32, height: u32) -> Result<()> {
+    let png_err = |e: png::EncodingError| Error::Input(format!("{}: PNG: {e}", path.display()));
+    let file = std::fs::File::create(path)
+        .map_err(|e| Error::Input(format!("{}: {e}", path.display())))?;
+    let mut w = std::io::BufWriter::new(file);
+    let mut enc = png::Encoder::new(&mut w, width, height);
+    enc.set_color(png::ColorType::Rgb);
+    enc.set_depth(png::BitDepth::Eight);
+    let mut writer = enc.write_header().map_err(png_err)?;
+    writer.write_image_data(rgb).map_err(png_err)?;
+    writer.finish().map_err(png_err)?;
+    w.flush()
+        .map_err(|e| Error::Input(format!("{}: {e}", path.display())))
 }
 
 /// Writes `text` in a dark band along the frame's bottom edge.

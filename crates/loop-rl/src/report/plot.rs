@@ -71,14 +71,18 @@ pub fn plot_curves(
         curves,
     )
     .map_err(|e| Error::Input(format!("{}: {e}", svg.display())))?;
+    // Drawn into memory and encoded by the png crate (plotters' own encoder pulls `image`).
+    let (w, h) = (900u32, 560u32);
+    let mut rgb = vec![0u8; (w * h * 3) as usize];
     draw(
-        BitMapBackend::new(&png, (900, 560)).into_drawing_area(),
+        BitMapBackend::with_buffer(&mut rgb, (w, h)).into_drawing_area(),
         title,
         x_label,
         y_label,
         curves,
     )
     .map_err(|e| Error::Input(format!("{}: {e}", png.display())))?;
+    crate::video::write_png(&png, &rgb, w, h)?;
     Ok(vec![svg, png])
 }
 

@@ -5,8 +5,6 @@
 use std::path::Path;
 use std::process::{Command, Output};
 
-use image::AnimationDecoder;
-use image::codecs::gif::GifDecoder;
 use ndarray::Array2;
 use ndarray_npy::write_npy;
 
@@ -33,16 +31,28 @@ fn user_error(out: &Output, needle: &str) {
 /// The frames of a GIF as (width, height, RGBA bytes, delay in ms).
 fn gif_frames(path: &Path) -> Vec<(u32, u32, Vec<u8>, u32)> {
     let file = std::io::BufReader::new(std::fs::File::open(path).unwrap());
-    GifDecoder::new(file)
-        .unwrap()
-        .into_frames()
-        .map(|f| {
-            let f = f.unwrap();
-            let (n, d) = f.delay().numer_denom_ms();
-            let buf = f.into_buffer();
-            (buf.width(), buf.height(), buf.into_raw(), n / d)
-        })
-        .collect()
+    let mut options = gif::DecodeOptions::new();
+    options.set_color_output(gif::ColorOutput::RGBA);
+    let mut decoder = options.read_info(file).unwrap();
+    let mut frames = Vec::new();
+    while let Some(f) = decoder.read_next_frame().unwrap() {
+        // Every frame covers the whole canvas.
+        assert_eq!((f.left, f.top), (0, 0));
+        frames.push((
+            f.width as u32,
+            f.height as u32,
+            f.buffer.to_vec(),
+            f.delay as u32 * 10,
+        ));
+    }
+    frames
+}
+
+/// Width and height of a PNG file.
+fn png_size(path: &Path) -> (u32, u32) {
+    let file = std::io::BufReader::new(std::fs::File::open(path).unwrap());
+    let info = png::Decoder::new(file).read_info().unwrap();
+    (info.info().width, info.info().height)
 }
 
 /// `loop-rl env render` of `actions` on `env` into `out`, at `width` × `height`.
@@ -108,8 +118,7 @@ fn env_render_writes_one_frame_per_step_at_the_tasks_rate() {
     // A still: the last frame.
     let png = dir.path().join("pen.png");
     ok(&render("PenGoal-v1", &acts, &png, 40, 30));
-    let still = image::open(&png).unwrap();
-    assert_eq!((still.width(), still.height()), (40, 30));
+    assert_eq!(png_size(&png), (40, 30));
 }
 
 #[test]
