@@ -10,7 +10,8 @@ TARGET=${CARGO_TARGET_DIR:-target}
 WT="$TARGET/bench-base/$REV"
 if [ ! -d "$WT" ]; then
   git worktree add --detach "$WT" "$REV" >/dev/null
-  mkdir -p "$WT/.deps" && ln -sfn "$PWD/.deps/mujoco" "$WT/.deps/mujoco"
+  # The MuJoCo library and the Python side (Gymnasium's MuJoCo assets) are this checkout's.
+  mkdir -p "$WT/.deps" && ln -sfn "$PWD/.deps/mujoco" "$WT/.deps/mujoco" && ln -sfn "$PWD/.deps/py" "$WT/.deps/py"
   [ -f .deps/cargo-mujoco.toml ] && cp .deps/cargo-mujoco.toml "$WT/.deps/"
 fi
 WT=$(realpath "$WT")

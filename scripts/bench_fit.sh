@@ -43,7 +43,7 @@ if [ -n "${BASE_REV:-}" ]; then
   WT="$TARGET/bench-base/$BASE_REV"
   if [ ! -d "$WT" ]; then
     git worktree add --detach "$WT" "$BASE_REV" >/dev/null
-    mkdir -p "$WT/.deps" && ln -sfn "$PWD/.deps/mujoco" "$WT/.deps/mujoco"
+    mkdir -p "$WT/.deps" && ln -sfn "$PWD/.deps/mujoco" "$WT/.deps/mujoco" && ln -sfn "$PWD/.deps/py" "$WT/.deps/py"
     [ -f .deps/cargo-mujoco.toml ] && cp .deps/cargo-mujoco.toml "$WT/.deps/"
   fi
   WT=$(realpath "$WT")
