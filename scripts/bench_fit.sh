@@ -3,8 +3,8 @@
 # SiLU, batch 256, hold-out evaluation included), in one round after another:
 #   - `loop-rl bench fit`: this checkout's fused training step and its autograd reference;
 #   - the same training in PyTorch (scripts/bench_torch_model_fit.py, on the same data);
-#   - with BASE_REV=<commit>, that commit's fit on the same data, built in a git worktree under
-#     target/bench-base/ (its `loop-rl bench fit --path fused` if it has one, else its
+#   - with BASE_REV=<commit>, that commit's fit on the same data, built in a git worktree by
+#     scripts/bench_base.sh (its `loop-rl bench fit --path fused` if it has one, else its
 #     `cargo bench --bench model_fit`, which is what commit 24e1cd6 has).
 # and prints each round and the median ratios.
 #
@@ -40,15 +40,10 @@ if PYTHONPATH=$TORCH_PYTHONPATH python3 -c "import torch" 2>/dev/null; then have
 # The baseline commit's runner: prints its seconds per epoch.
 base_cmd=""
 if [ -n "${BASE_REV:-}" ]; then
-  WT="$TARGET/bench-base/$BASE_REV"
-  if [ ! -d "$WT" ]; then
-    git worktree add --detach "$WT" "$BASE_REV" >/dev/null
-    mkdir -p "$WT/.deps" && ln -sfn "$PWD/.deps/mujoco" "$WT/.deps/mujoco" && ln -sfn "$PWD/.deps/py" "$WT/.deps/py"
-    [ -f .deps/cargo-mujoco.toml ] && cp .deps/cargo-mujoco.toml "$WT/.deps/"
-  fi
-  WT=$(realpath "$WT")
-  if grep -q '"fit"\|Fit(BenchFitArgs)' "$WT/crates/loop-rl/src/bin/loop-rl/bench.rs" 2>/dev/null; then
-    (cd "$WT" && CARGO_TARGET_DIR="$WT/target" cargo build --release -p loop-rl --bin loop-rl >/dev/null)
+  # The baseline's worktree and loop-rl binary (scripts/bench_base.sh builds both once).
+  BIN_BASE=$(scripts/bench_base.sh "$BASE_REV")
+  WT=$(realpath "$(dirname "$BIN_BASE")/../..")
+  if "$BIN_BASE" bench fit --help >/dev/null 2>&1; then
     base_cmd="base_bench_fit"
   else
     (cd "$WT" && CARGO_TARGET_DIR="$WT/target" cargo bench -p loop-rl --bench model_fit --no-run >/dev/null)
@@ -56,7 +51,7 @@ if [ -n "${BASE_REV:-}" ]; then
   fi
 fi
 base_bench_fit() {
-  "$WT/target/release/loop-rl" bench fit --rows "$ROWS" --dims "$DIMS" --epochs "$EPOCHS" --path fused --json \
+  "$BIN_BASE" bench fit --rows "$ROWS" --dims "$DIMS" --epochs "$EPOCHS" --path fused --json \
     | python3 -c "import json, sys; print(json.load(sys.stdin)['fused']['seconds_per_epoch'])"
 }
 base_model_fit() {

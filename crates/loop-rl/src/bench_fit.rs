@@ -16,104 +16,90 @@ use rand::{Rng, SeedableRng};
 use rand_distr::StandardNormal;
 use rand_pcg::Pcg64;
 
-use crate::buffer::Transitions;
+use crate::buffer::TransitionData;
 use crate::config::ModelConfig;
 use crate::error::{Error, IoContext, Result};
 use crate::model::DynamicsModel;
 
-/// Synthetic transitions (row-major `[n, dim]`).
-pub struct SyntheticData {
-    pub obs_dim: usize,
-    pub act_dim: usize,
-    pub obs: Vec<f32>,
-    pub actions: Vec<f32>,
-    pub rewards: Vec<f32>,
-    pub next_obs: Vec<f32>,
+/// `n` transitions of the module's dynamics, drawn from `seed` (none terminal).
+pub fn synthetic_transitions(
+    n: usize,
+    obs_dim: usize,
+    act_dim: usize,
+    seed: u64,
+) -> TransitionData {
+    let (o, a) = (obs_dim, act_dim);
+    let mut rng = Pcg64::seed_from_u64(seed);
+    let mut g = |scale: f32, len: usize| -> Vec<f32> {
+        (0..len)
+            .map(|_| scale * rng.sample::<f32, _>(StandardNormal))
+            .collect()
+    };
+    let a_m = g(1.0 / (o as f32).sqrt(), o * o);
+    let b_m = g(1.0 / (a as f32).sqrt(), o * a);
+    let c = g(1.0 / (o as f32).sqrt(), o);
+    let mut d = TransitionData {
+        obs_dim,
+        act_dim,
+        obs: Vec::with_capacity(n * o),
+        actions: Vec::with_capacity(n * a),
+        rewards: Vec::with_capacity(n),
+        next_obs: Vec::with_capacity(n * o),
+        terminated: vec![false; n],
+    };
+    let mut s = vec![0f32; o];
+    let mut act = vec![0f32; a];
+    let mut s2 = vec![0f32; o];
+    for t in 0..n {
+        if t % 1000 == 0 {
+            s.iter_mut()
+                .for_each(|v| *v = 0.1 * rng.sample::<f32, _>(StandardNormal));
+        }
+        act.iter_mut()
+            .for_each(|v| *v = rng.random_range(-1.0..=1.0));
+        for i in 0..o {
+            let mut z = 0f32;
+            for j in 0..o {
+                z += a_m[i * o + j] * s[j];
+            }
+            for j in 0..a {
+                z += b_m[i * a + j] * act[j];
+            }
+            s2[i] = 0.95 * s[i] + 0.2 * z.tanh() + 0.01 * rng.sample::<f32, _>(StandardNormal);
+        }
+        let r = c.iter().zip(&s).map(|(c, s)| c * s).sum::<f32>().tanh()
+            - 0.1 * act.iter().map(|v| v * v).sum::<f32>();
+        d.obs.extend_from_slice(&s);
+        d.actions.extend_from_slice(&act);
+        d.rewards.push(r);
+        d.next_obs.extend_from_slice(&s2);
+        std::mem::swap(&mut s, &mut s2);
+    }
+    d
 }
 
-impl SyntheticData {
-    /// `n` transitions of the module's dynamics, drawn from `seed`.
-    pub fn new(n: usize, obs_dim: usize, act_dim: usize, seed: u64) -> Self {
-        let (o, a) = (obs_dim, act_dim);
-        let mut rng = Pcg64::seed_from_u64(seed);
-        let mut g = |scale: f32, len: usize| -> Vec<f32> {
-            (0..len)
-                .map(|_| scale * rng.sample::<f32, _>(StandardNormal))
-                .collect()
-        };
-        let a_m = g(1.0 / (o as f32).sqrt(), o * o);
-        let b_m = g(1.0 / (a as f32).sqrt(), o * a);
-        let c = g(1.0 / (o as f32).sqrt(), o);
-        let mut d = Self {
-            obs_dim,
-            act_dim,
-            obs: Vec::with_capacity(n * o),
-            actions: Vec::with_capacity(n * a),
-            rewards: Vec::with_capacity(n),
-            next_obs: Vec::with_capacity(n * o),
-        };
-        let mut s = vec![0f32; o];
-        let mut act = vec![0f32; a];
-        let mut s2 = vec![0f32; o];
-        for t in 0..n {
-            if t % 1000 == 0 {
-                s.iter_mut()
-                    .for_each(|v| *v = 0.1 * rng.sample::<f32, _>(StandardNormal));
-            }
-            act.iter_mut()
-                .for_each(|v| *v = rng.random_range(-1.0..=1.0));
-            for i in 0..o {
-                let mut z = 0f32;
-                for j in 0..o {
-                    z += a_m[i * o + j] * s[j];
-                }
-                for j in 0..a {
-                    z += b_m[i * a + j] * act[j];
-                }
-                s2[i] = 0.95 * s[i] + 0.2 * z.tanh() + 0.01 * rng.sample::<f32, _>(StandardNormal);
-            }
-            let r = c.iter().zip(&s).map(|(c, s)| c * s).sum::<f32>().tanh()
-                - 0.1 * act.iter().map(|v| v * v).sum::<f32>();
-            d.obs.extend_from_slice(&s);
-            d.actions.extend_from_slice(&act);
-            d.rewards.push(r);
-            d.next_obs.extend_from_slice(&s2);
-            std::mem::swap(&mut s, &mut s2);
-        }
-        d
+/// `data` as raw little-endian float32 files `obs.f32`, `actions.f32`, `rewards.f32`,
+/// `next_obs.f32` and `meta.json` (dims, rows, the model's widths and decays) in `dir`, for
+/// `scripts/bench_torch_model_fit.py`.
+pub fn write_raw(data: &TransitionData, dir: &Path, cfg: &ModelConfig) -> Result<()> {
+    std::fs::create_dir_all(dir).at(dir)?;
+    for (name, v) in [
+        ("obs.f32", &data.obs),
+        ("actions.f32", &data.actions),
+        ("rewards.f32", &data.rewards),
+        ("next_obs.f32", &data.next_obs),
+    ] {
+        let bytes: Vec<u8> = v.iter().flat_map(|x| x.to_le_bytes()).collect();
+        let path = dir.join(name);
+        std::fs::write(&path, bytes).at(&path)?;
     }
-
-    pub fn transitions(&self) -> Transitions<'_> {
-        Transitions {
-            obs: &self.obs,
-            actions: &self.actions,
-            rewards: &self.rewards,
-            next_obs: &self.next_obs,
-        }
-    }
-
-    /// Raw little-endian float32 files `obs.f32`, `actions.f32`, `rewards.f32`, `next_obs.f32`
-    /// and `meta.json` (dims, rows, the model's widths and decays) in `dir`.
-    pub fn write_raw(&self, dir: &Path, cfg: &ModelConfig) -> Result<()> {
-        std::fs::create_dir_all(dir).at(dir)?;
-        for (name, v) in [
-            ("obs.f32", &self.obs),
-            ("actions.f32", &self.actions),
-            ("rewards.f32", &self.rewards),
-            ("next_obs.f32", &self.next_obs),
-        ] {
-            let bytes: Vec<u8> = v.iter().flat_map(|x| x.to_le_bytes()).collect();
-            let path = dir.join(name);
-            std::fs::write(&path, bytes).at(&path)?;
-        }
-        let meta = serde_json::json!({
-            "obs_dim": self.obs_dim, "act_dim": self.act_dim, "rows": self.rewards.len(),
-            "hidden": cfg.hidden, "weight_decay": cfg.weight_decay,
-        });
-        let path = dir.join("meta.json");
-        std::fs::write(&path, meta.to_string()).at(&path)?;
-        Ok(())
-    }
+    let meta = serde_json::json!({
+        "obs_dim": data.obs_dim, "act_dim": data.act_dim, "rows": data.rewards.len(),
+        "hidden": cfg.hidden, "weight_decay": cfg.weight_decay,
+    });
+    let path = dir.join("meta.json");
+    std::fs::write(&path, meta.to_string()).at(&path)?;
+    Ok(())
 }
 
 /// What `bench fit` measures.
@@ -175,7 +161,7 @@ pub fn bench_fit(opts: &BenchFitOptions) -> Result<Vec<PathTiming>> {
             opts.epochs, opts.repeats, opts.rows
         )));
     }
-    let data = SyntheticData::new(opts.rows, opts.obs_dim, opts.act_dim, 0);
+    let data = synthetic_transitions(opts.rows, opts.obs_dim, opts.act_dim, 0);
     let cfg = ModelConfig {
         max_epochs: opts.epochs,
         patience: usize::MAX,

@@ -88,6 +88,13 @@ impl std::fmt::Debug for DynamicsModel {
 /// Fewest rows worth splitting across threads (below, a block runs on the calling thread).
 const PAR_MIN_ROWS: usize = 512;
 
+/// Rows per block when `rows` rows are worth splitting into one block per thread of the rayon
+/// pool (at least [`PAR_MIN_ROWS`] rows and more than one thread), else `None`.
+pub(crate) fn rows_per_block(rows: usize) -> Option<usize> {
+    let threads = rayon::current_num_threads();
+    (threads > 1 && rows >= PAR_MIN_ROWS).then(|| rows.div_ceil(threads))
+}
+
 /// `f(first_row, block)` over consecutive blocks of whole rows (`row_len` floats each) of `data`,
 /// one block per thread of the rayon pool once there are [`PAR_MIN_ROWS`] rows. Each row is
 /// seen once by the same code, so the result does not depend on the split.
@@ -97,13 +104,11 @@ pub(crate) fn for_row_blocks(
     f: impl Fn(usize, &mut [f32]) + Sync + Send,
 ) {
     let rows = data.len() / row_len.max(1);
-    let threads = rayon::current_num_threads();
-    if threads == 1 || rows < PAR_MIN_ROWS {
+    let Some(per) = rows_per_block(rows) else {
         f(0, data);
         return;
-    }
+    };
     use rayon::prelude::*;
-    let per = rows.div_ceil(threads);
     data.par_chunks_mut(per * row_len)
         .enumerate()
         .for_each(|(i, block)| f(i * per, block));

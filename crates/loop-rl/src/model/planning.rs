@@ -5,7 +5,7 @@
 use rand::RngCore;
 use rand_distr::{Distribution, StandardNormal};
 
-use super::ensemble::{DynamicsModel, Members, PredictWorkspace};
+use super::ensemble::{DynamicsModel, Members, PredictWorkspace, rows_per_block};
 use crate::error::{Error, Result};
 use crate::plan::Dynamics;
 use loop_nn::kernels::fast_exp;
@@ -120,17 +120,15 @@ impl Dynamics for ModelDynamics<'_> {
                 );
             }
         };
-        let threads = rayon::current_num_threads();
-        if threads == 1 || outputs < 512 {
-            fill(0, next_obs, reward);
-        } else {
+        if let Some(per) = rows_per_block(outputs) {
             use rayon::prelude::*;
-            let per = outputs.div_ceil(threads);
             next_obs
                 .par_chunks_mut(per * o)
                 .zip(reward.par_chunks_mut(per))
                 .enumerate()
                 .for_each(|(b, (next, rew))| fill(b * per, next, rew));
+        } else {
+            fill(0, next_obs, reward);
         }
         self.ws.noise = noise;
         Ok(true)

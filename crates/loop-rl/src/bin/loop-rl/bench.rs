@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use anyhow::{Context, bail};
 use clap::{Args, Subcommand, ValueEnum};
 use loop_nn::FitPath;
-use loop_rl::bench_fit::{BenchFitOptions, SyntheticData, bench_fit, path_name};
+use loop_rl::bench_fit::{BenchFitOptions, bench_fit, path_name, synthetic_transitions, write_raw};
 use loop_rl::config::ModelConfig;
 
 #[derive(Subcommand)]
@@ -88,7 +88,11 @@ pub(crate) fn cmd_bench_fit(args: BenchFitArgs) -> anyhow::Result<()> {
         bail!("--dims {}: each dimension must be at most {max}", args.dims);
     }
     if let Some(dir) = &args.write_data {
-        SyntheticData::new(args.rows, obs, act, 0).write_raw(dir, &ModelConfig::default())?;
+        write_raw(
+            &synthetic_transitions(args.rows, obs, act, 0),
+            dir,
+            &ModelConfig::default(),
+        )?;
     }
     let paths = match args.path {
         FitPathArg::Both => vec![FitPath::Fused, FitPath::Reference],
@@ -157,13 +161,8 @@ pub(crate) fn cmd_bench_fit(args: BenchFitArgs) -> anyhow::Result<()> {
 }
 
 pub(crate) fn cmd_bench(command: BenchCommand) -> anyhow::Result<()> {
-    // As a run sizes it: RAYON_NUM_THREADS, else every core.
-    let threads = std::env::var("RAYON_NUM_THREADS")
-        .ok()
-        .and_then(|v| v.parse::<usize>().ok())
-        .filter(|&n| n > 0)
-        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-    crate::common::set_threads(threads)?;
+    // 0: rayon's own choice (RAYON_NUM_THREADS, else every core), with this thread a worker.
+    crate::common::set_threads(0)?;
     match command {
         BenchCommand::Plan(args) => cmd_bench_plan(args),
         BenchCommand::Fit(args) => cmd_bench_fit(args),
