@@ -5,7 +5,10 @@
 use super::{Actor, Value};
 use crate::config::TerminalQ;
 use crate::error::{Error, Result};
-use candle_core::{Layout, Storage, StorageRef};
+use candle_core::{Layout, Storage};
+
+/// A read lock on a variable's storage, as `Tensor::storage_and_layout` returns it.
+type StorageRef<'a> = std::sync::RwLockReadGuard<'a, Storage>;
 use loop_nn::actor::{LOG_STD_MAX, LOG_STD_MIN};
 use loop_nn::kernels::{Dims, linear_fwd};
 use loop_nn::{EnsembleMlp, InferenceWorkspace, TanhGaussian, TwinQ};
