@@ -5,6 +5,7 @@
 
 use loop_nn::{Adam, Device, TanhGaussian, Tensor, TwinQ};
 use rand::{Rng, RngCore};
+use serde::{Deserialize, Serialize};
 
 use crate::config::TerminalQ;
 use crate::plan::{
@@ -23,20 +24,43 @@ pub(crate) fn uniform_action(rng: &mut impl Rng, low: &[f32], high: &[f32], acti
     }
 }
 
-/// The gradient steps due after the transition just stored, for a learner making `per_step`
-/// of them per environment step (its fractional part carried over in `credit`): none until
-/// `ready` (past `start_steps`, a minibatch in the buffer).
-pub(crate) fn due_updates(credit: &mut f64, per_step: f64, ready: bool) -> usize {
-    if !ready {
-        return 0;
+/// When an online off-policy learner makes its gradient steps: none until it has seen
+/// `start_steps` transitions and its buffer holds a minibatch, then `per_step` per environment
+/// step, the fractional part carried over. Flattened into the learner's checkpointed state, so
+/// its two counters keep their checkpoint names.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub(crate) struct UpdateSchedule {
+    /// Fractional update credit (for `updates_per_step` below 1 or not an integer).
+    pub update_credit: f64,
+    /// Transitions stored so far.
+    pub steps_seen: usize,
+}
+
+impl UpdateSchedule {
+    /// Counts a stored transition.
+    pub fn record_step(&mut self) {
+        self.steps_seen += 1;
     }
-    *credit += per_step;
-    let mut due = 0;
-    while *credit >= 1.0 {
-        *credit -= 1.0;
-        due += 1;
+
+    /// The gradient steps due after the transition just stored, given the buffer's length.
+    pub fn due(
+        &mut self,
+        start_steps: usize,
+        buffer_len: usize,
+        batch_size: usize,
+        per_step: f64,
+    ) -> usize {
+        if self.steps_seen < start_steps || buffer_len < batch_size {
+            return 0;
+        }
+        self.update_credit += per_step;
+        let mut due = 0;
+        while self.update_credit >= 1.0 {
+            self.update_credit -= 1.0;
+            due += 1;
+        }
+        due
     }
-    due
 }
 
 /// A minibatch of `b` transitions as tensors: `obs` and `next_obs` `[b, obs_dim]`, `actions`
@@ -167,5 +191,49 @@ impl PriorScratch {
             ws: &mut self.critic,
         }
         .q(obs, actions, rows, which, out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::UpdateSchedule;
+
+    /// Nothing before `start_steps` or a full minibatch; then 1.5 updates per step come as 1, 2,
+    /// 1, 2 (the half carried over), and 0.5 per step as one every other step.
+    #[test]
+    fn update_schedule_waits_then_carries_the_fraction() {
+        let mut s = UpdateSchedule::default();
+        let mut due = Vec::new();
+        for buffer_len in 1..=6 {
+            s.record_step();
+            due.push(s.due(3, buffer_len, 2, 1.5));
+        }
+        assert_eq!(due, [0, 0, 1, 2, 1, 2]);
+        // A buffer smaller than a minibatch holds the updates back even past start_steps.
+        assert_eq!(s.due(0, 1, 2, 1.5), 0);
+        let mut half = UpdateSchedule::default();
+        let due: Vec<usize> = (0..4).map(|_| half.due(0, 10, 1, 0.5)).collect();
+        assert_eq!(due, [0, 1, 0, 1]);
+    }
+
+    /// Flattened into a learner's state, the counters keep the names older checkpoints use.
+    #[test]
+    fn update_schedule_keeps_checkpoint_names() {
+        #[derive(serde::Serialize, serde::Deserialize)]
+        struct State {
+            #[serde(flatten)]
+            schedule: UpdateSchedule,
+            updates: u64,
+        }
+        let old = r#"{"update_credit":0.25,"steps_seen":7,"updates":3}"#;
+        let state: State = serde_json::from_str(old).unwrap();
+        assert_eq!(
+            state.schedule,
+            UpdateSchedule {
+                update_credit: 0.25,
+                steps_seen: 7
+            }
+        );
+        assert_eq!(serde_json::to_string(&state).unwrap(), old);
     }
 }

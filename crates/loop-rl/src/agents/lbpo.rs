@@ -88,9 +88,12 @@ struct LbpoNets {
     act_dim: usize,
     low: Vec<f32>,
     high: Vec<f32>,
-    /// The actor's tanh output maps to center + half · tanh.
+    /// The actor's tanh output maps to center + half · tanh (also as `[A]` tensors, built once,
+    /// for the updates).
     center: Vec<f32>,
     half: Vec<f32>,
+    center_t: Tensor,
+    half_t: Tensor,
     device: Device,
     actor: Mlp,
     q_reward: Mlp,
@@ -129,12 +132,10 @@ impl LbpoNets {
 
     /// `net`'s actions at `obs` `[n, A]` in the box, tracked by autograd.
     fn actions(&self, net: &Mlp, obs: &Tensor) -> Result<Tensor> {
-        let center = Tensor::from_slice(&self.center, self.act_dim, &self.device)?;
-        let half = Tensor::from_slice(&self.half, self.act_dim, &self.device)?;
         Ok(net
             .forward(obs)?
-            .broadcast_mul(&half)?
-            .broadcast_add(&center)?)
+            .broadcast_mul(&self.half_t)?
+            .broadcast_add(&self.center_t)?)
     }
 }
 
@@ -175,6 +176,8 @@ impl LbpoAgent {
         let q_reward = critic(&mut init)?;
         let q_cost = critic(&mut init)?;
         let baseline = actor.deep_clone()?;
+        let center: Vec<f32> = low.iter().zip(&high).map(|(l, h)| 0.5 * (l + h)).collect();
+        let half: Vec<f32> = low.iter().zip(&high).map(|(l, h)| 0.5 * (h - l)).collect();
         let plain = |vars, lr| Adam::plain(vars, AdamConfig::with_lr(lr)).map_err(Error::from);
         Ok(Self {
             q_reward_opt: plain(q_reward.params().vars(), cfg.critic_lr)?,
@@ -183,8 +186,10 @@ impl LbpoAgent {
             cfg: cfg.clone(),
             baseline,
             nets: LbpoNets {
-                center: low.iter().zip(&high).map(|(l, h)| 0.5 * (l + h)).collect(),
-                half: low.iter().zip(&high).map(|(l, h)| 0.5 * (h - l)).collect(),
+                center_t: Tensor::from_slice(&center, act_dim, &device)?,
+                half_t: Tensor::from_slice(&half, act_dim, &device)?,
+                center,
+                half,
                 obs_dim,
                 act_dim,
                 low,

@@ -12,7 +12,7 @@ use loop_envs::BoxSpace;
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 
-use super::blocks::{due_updates, uniform_action};
+use super::blocks::{UpdateSchedule, uniform_action};
 use super::crr::CrrAgent;
 use super::{Learner, LoopLearner, MetricSink, OnlineLearner};
 use crate::buffer::{ReplayBuffer, Transition};
@@ -26,9 +26,8 @@ use crate::seeding::Seeds;
 struct CrrLearnerState {
     /// Exploration: uniform actions before `start_steps`, policy samples after.
     act_rng: Pcg64,
-    /// Fractional update credit (for `updates_per_step` below 1 or not an integer).
-    update_credit: f64,
-    steps_seen: usize,
+    #[serde(flatten)]
+    schedule: UpdateSchedule,
 }
 
 /// CRR learning online from its replay buffer (see the module docs).
@@ -57,8 +56,7 @@ impl CrrLearner {
             obs32: vec![0.0; obs_dim],
             state: CrrLearnerState {
                 act_rng: seeds.rng("policy"),
-                update_credit: 0.0,
-                steps_seen: 0,
+                schedule: UpdateSchedule::default(),
             },
             low,
             high,
@@ -72,12 +70,11 @@ impl CrrLearner {
     /// The gradient steps due after the transition just stored: none before `start_steps` or
     /// while the buffer holds less than a minibatch, then `updates_per_step` per step.
     fn due_updates(&mut self) -> usize {
-        let ready = self.state.steps_seen >= self.cfg.start_steps
-            && self.buffer.len() >= self.cfg.batch_size;
-        due_updates(
-            &mut self.state.update_credit,
+        self.state.schedule.due(
+            self.cfg.start_steps,
+            self.buffer.len(),
+            self.cfg.batch_size,
             self.cfg.updates_per_step,
-            ready,
         )
     }
 }
@@ -148,7 +145,7 @@ forward_planning_prior!(CrrLearner, crr);
 impl LoopLearner for CrrLearner {
     fn store(&mut self, t: &Transition<'_>) {
         self.buffer.push(t);
-        self.state.steps_seen += 1;
+        self.state.schedule.record_step();
     }
 
     fn buffer(&self) -> &ReplayBuffer {

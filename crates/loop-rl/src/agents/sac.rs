@@ -14,7 +14,7 @@ use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 
 use super::blocks::{
-    BatchTensors, PriorScratch, due_updates, twin_td_step, twin_weighted_td_step, uniform_action,
+    BatchTensors, PriorScratch, UpdateSchedule, twin_td_step, twin_weighted_td_step, uniform_action,
 };
 use super::parts::{Part, load_parts, save_parts};
 use super::{Learner, MetricSink, OnlineLearner, finite_loss};
@@ -81,9 +81,8 @@ struct SacState {
     update_rng: Pcg64,
     /// Exploration: random actions before `start_steps`, policy noise after.
     act_rng: Pcg64,
-    /// Fractional update credit (for `updates_per_step` below 1 or not an integer).
-    update_credit: f64,
-    steps_seen: usize,
+    #[serde(flatten)]
+    schedule: UpdateSchedule,
     updates: u64,
     stats: Stats,
 }
@@ -152,8 +151,7 @@ impl SacAgent {
                 sample_rng: seeds.rng("buffer"),
                 update_rng: seeds.rng("sac-update"),
                 act_rng: seeds.rng("explore"),
-                update_credit: 0.0,
-                steps_seen: 0,
+                schedule: UpdateSchedule::default(),
                 updates: 0,
                 stats: Stats::default(),
             },
@@ -201,7 +199,7 @@ impl SacAgent {
     /// only the buffer).
     pub fn store(&mut self, t: &Transition<'_>) {
         self.buffer.push(t);
-        self.state.steps_seen += 1;
+        self.state.schedule.record_step();
     }
 
     pub fn buffer(&self) -> &ReplayBuffer {
@@ -368,12 +366,11 @@ impl SacAgent {
     /// while the buffer holds less than a minibatch, then `updates_per_step` per step (its
     /// fractional part carried over).
     pub fn due_updates(&mut self) -> usize {
-        let ready = self.state.steps_seen >= self.cfg.start_steps
-            && self.buffer.len() >= self.cfg.batch_size;
-        due_updates(
-            &mut self.state.update_credit,
+        self.state.schedule.due(
+            self.cfg.start_steps,
+            self.buffer.len(),
+            self.cfg.batch_size,
             self.cfg.updates_per_step,
-            ready,
         )
     }
 
