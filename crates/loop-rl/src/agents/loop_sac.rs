@@ -27,8 +27,8 @@ use std::path::Path;
 use std::sync::Arc;
 use std::time::Instant;
 
+use super::uniform_action;
 use loop_envs::{BoxSpace, TaskFns};
-use rand::Rng;
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 
@@ -294,9 +294,7 @@ impl Learner for LoopSacAgent {
             if self.mode.learns_sac() {
                 return self.sac.act_eval(obs, new_episode, action);
             }
-            for ((a, lo), hi) in action.iter_mut().zip(&self.low).zip(&self.high) {
-                *a = self.state.eval_rng.random_range(*lo..=*hi);
-            }
+            uniform_action(&mut self.state.eval_rng, &self.low, &self.high, action);
             return Ok(());
         }
         if new_episode {

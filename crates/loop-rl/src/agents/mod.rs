@@ -61,6 +61,7 @@ pub mod sac;
 pub mod sac_ve;
 mod trust_region;
 
+pub(crate) use blocks::uniform_action;
 pub use cpo::CpoAgent;
 pub use crr::CrrAgent;
 pub use lbpo::LbpoAgent;

@@ -16,6 +16,7 @@
 use std::path::Path;
 use std::time::Instant;
 
+use super::uniform_action;
 use loop_envs::{BoxSpace, TaskFns};
 use loop_nn::{Activation, Adam, AdamConfig, Device, InferenceWorkspace, Mlp, Tensor};
 use rand::Rng;
@@ -264,12 +265,6 @@ impl PoloAgent {
             .plan(which, obs, &mut value, &mut NoActor, rng, action)
     }
 
-    fn uniform(rng: &mut Pcg64, low: &[f32], high: &[f32], action: &mut [f32]) {
-        for ((a, lo), hi) in action.iter_mut().zip(low).zip(high) {
-            *a = rng.random_range(*lo..=*hi);
-        }
-    }
-
     fn parts(&mut self) -> Vec<Part<'_>> {
         vec![
             Part::Params("polo_value.safetensors", self.value.params()),
@@ -283,7 +278,7 @@ impl Learner for PoloAgent {
     fn act_eval(&mut self, obs: &[f64], new_episode: bool, action: &mut [f32]) -> Result<()> {
         if self.state.fits == 0 {
             // Nothing to plan with yet: uniform, from the evaluation stream.
-            Self::uniform(&mut self.state.eval_rng, &self.low, &self.high, action);
+            uniform_action(&mut self.state.eval_rng, &self.low, &self.high, action);
             return Ok(());
         }
         if new_episode {
@@ -358,7 +353,7 @@ impl OnlineLearner for PoloAgent {
             self.core.reset(PlanFor::Training)?;
         }
         if step < self.start_steps || self.state.fits == 0 {
-            Self::uniform(&mut self.state.explore_rng, &self.low, &self.high, action);
+            uniform_action(&mut self.state.explore_rng, &self.low, &self.high, action);
             return Ok(());
         }
         let t = Instant::now();

@@ -14,9 +14,8 @@
 use std::path::{Path, PathBuf};
 
 use loop_envs::Env;
-use rand::Rng;
 
-use crate::agents::{Learner, SacAgent};
+use crate::agents::{Learner, SacAgent, uniform_action};
 use crate::buffer::ReplayBuffer;
 use crate::config::{Algo, Config};
 use crate::data::{Dataset, DatasetMeta};
@@ -230,9 +229,7 @@ pub fn make(
             spec.reference_episodes,
             seeds.seed("dataset-reference"),
             |_, _, a| {
-                for (j, x) in a.iter_mut().enumerate() {
-                    *x = rng.random_range(low[j]..=high[j]);
-                }
+                uniform_action(&mut rng, &low, &high, a);
                 Ok(())
             },
         )?
@@ -466,11 +463,7 @@ fn rollouts(
     for _ in 0..rows {
         match policy.as_deref_mut() {
             Some(agent) => agent.sample_action(&obs, &mut action)?,
-            None => {
-                for (j, a) in action.iter_mut().enumerate() {
-                    *a = rng.random_range(low[j]..=high[j]);
-                }
-            }
+            None => uniform_action(&mut rng, &low, &high, &mut action),
         }
         let step = env.step(&action);
         data.observations.extend(obs.iter().map(|&v| v as f32));
