@@ -18,4 +18,4 @@ pub mod trainer;
 pub use ensemble::{DynamicsModel, Members, PredictWorkspace};
 pub use imagine::{Assign, ImagineScratch, PenalisedScratch, imagined_step, penalised_step};
 pub use planning::ModelDynamics;
-pub use trainer::{FitReport, FitStop};
+pub use trainer::{EpochProgress, FitReport, FitStop};

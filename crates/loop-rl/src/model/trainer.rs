@@ -41,6 +41,52 @@ pub struct FitReport {
     pub stopped_by: FitStop,
 }
 
+/// One finished epoch of a fit, as [`DynamicsModel::fit_with_progress`] reports it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EpochProgress<'a> {
+    pub epoch: usize,
+    /// `model.max_epochs` (0: no cap, early stopping alone ends the fit).
+    pub max_epochs: usize,
+    /// This epoch's Gaussian NLL (as [`FitReport::train_nll`]).
+    pub train_nll: f64,
+    /// This epoch's hold-out MSE per member.
+    pub holdout_mse: &'a [f64],
+    /// Epochs in a row without a member gaining more than `model.improvement`; the fit stops
+    /// when this reaches `patience` (`model.patience`).
+    pub epochs_without_gain: usize,
+    pub patience: usize,
+    /// Wall-clock seconds since the fit began.
+    pub seconds: f64,
+}
+
+impl EpochProgress<'_> {
+    /// One line for a log: epoch, train NLL, mean and best member hold-out MSE, patience, time.
+    pub fn line(&self) -> String {
+        let of = if self.max_epochs > 0 {
+            format!("/{}", self.max_epochs)
+        } else {
+            String::new()
+        };
+        let n = self.holdout_mse.len().max(1) as f64;
+        let mean = self.holdout_mse.iter().sum::<f64>() / n;
+        let best = self
+            .holdout_mse
+            .iter()
+            .copied()
+            .fold(f64::INFINITY, f64::min);
+        format!(
+            "model fit: epoch {}{of}  train NLL {:.4}  hold-out MSE mean {mean:.6} best {best:.6}  \
+             no gain for {}/{} epochs  {:.2} s/epoch  {:.0} s",
+            self.epoch,
+            self.train_nll,
+            self.epochs_without_gain,
+            self.patience,
+            self.seconds / self.epoch.max(1) as f64,
+            self.seconds
+        )
+    }
+}
+
 /// What ended a fit: the spec's early stopping ("till convergence", appendix C.1), or one of the
 /// optional caps (`model.max_epochs`, `model.max_updates`) before it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -105,6 +151,16 @@ impl DynamicsModel {
     /// the shuffles (e.g. `seeds.rng("model")`, kept across calls). Continues from the current
     /// weights and optimiser state; refits the normaliser on this call's training split.
     pub fn fit<R: Rng + ?Sized>(&mut self, data: &Transitions, rng: &mut R) -> Result<FitReport> {
+        self.fit_with_progress(data, rng, &mut |_| {})
+    }
+
+    /// [`DynamicsModel::fit`], calling `progress` after every epoch (the fit is the same).
+    pub fn fit_with_progress<R: Rng + ?Sized>(
+        &mut self,
+        data: &Transitions,
+        rng: &mut R,
+        progress: &mut dyn FnMut(&EpochProgress<'_>),
+    ) -> Result<FitReport> {
         let start = Instant::now();
         let cfg = self.cfg.clone();
         validate(&cfg, self.obs_dim, self.act_dim)?;
@@ -230,14 +286,19 @@ impl DynamicsModel {
             {
                 self.update_snapshot(snap, &lower)?;
             }
-            if progressed {
-                since = 0;
-            } else {
-                since += 1;
-                if since >= cfg.patience {
-                    stopped_by = FitStop::EarlyStopping;
-                    break;
-                }
+            since = if progressed { 0 } else { since + 1 };
+            progress(&EpochProgress {
+                epoch,
+                max_epochs: cfg.max_epochs,
+                train_nll,
+                holdout_mse: &last,
+                epochs_without_gain: since,
+                patience: cfg.patience,
+                seconds: start.elapsed().as_secs_f64(),
+            });
+            if since >= cfg.patience {
+                stopped_by = FitStop::EarlyStopping;
+                break;
             }
             // The update budget is spent: the (possibly partial) epoch was measured above.
             if spent(updates) {

@@ -213,6 +213,45 @@ fn same_seed_same_model() {
     );
 }
 
+/// `fit_with_progress` reports every epoch once, in order, with the last one's numbers being the
+/// report's, and fits exactly what `fit` fits; the patience count ends where early stopping did.
+#[test]
+fn fit_progress_reports_each_epoch_and_changes_nothing() {
+    let data = random_transitions(TASK, 1500, 4);
+    let cfg = small_config();
+    let (plain_model, plain) = fit_with_report(&data, &cfg, 11);
+    let seeds = Seeds::new(11);
+    let mut model =
+        DynamicsModel::new(&cfg, data.obs_dim, data.act_dim, &mut seeds.rng("init")).unwrap();
+    let mut seen = Vec::new();
+    let report = model
+        .fit_with_progress(&data.transitions(), &mut seeds.rng("model"), &mut |p| {
+            assert_eq!(p.holdout_mse.len(), cfg.ensemble_size);
+            assert!(
+                p.line()
+                    .starts_with(&format!("model fit: epoch {}/", p.epoch))
+            );
+            seen.push((p.epoch, p.train_nll, p.epochs_without_gain, p.patience));
+        })
+        .unwrap();
+    assert_eq!(
+        report,
+        FitReport {
+            seconds: report.seconds,
+            ..plain.clone()
+        }
+    );
+    assert_eq!(flat_params(&model), flat_params(&plain_model));
+    let epochs: Vec<usize> = seen.iter().map(|s| s.0).collect();
+    assert_eq!(epochs, (1..=report.epochs).collect::<Vec<_>>());
+    let last = seen.last().unwrap();
+    assert_eq!(last.1, report.train_nll);
+    match report.stopped_by {
+        FitStop::EarlyStopping => assert_eq!(last.2, cfg.patience),
+        _ => assert!(last.2 < cfg.patience),
+    }
+}
+
 #[test]
 fn warm_start_restore_best_and_early_stopping() {
     let data = random_transitions(TASK, 2000, 6);
