@@ -181,13 +181,6 @@ pub fn fit_command(data: &Path, out: &Path, config: &Config, force: bool) -> Res
     let cfg = config.model.clone();
     let mut model =
         DynamicsModel::new(&cfg, set.obs_dim, set.act_dim, &mut seeds.rng("model-init"))?;
-    eprintln!(
-        "model fit: {} members on {} transitions of {} (a line every {} s)",
-        cfg.ensemble_size,
-        set.len(),
-        data.display(),
-        config.run.log_every_s
-    );
     // An epoch's line at most every `run.log_every_s`, the first and the last always.
     let every = std::time::Duration::from_secs_f64(config.run.log_every_s);
     let mut last_line: Option<std::time::Instant> = None;

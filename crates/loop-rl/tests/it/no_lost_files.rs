@@ -49,7 +49,11 @@ fn stderr(out: &Output) -> String {
 fn assert_one_error(out: &Output, needle: &str) {
     let text = stderr(out);
     assert_eq!(out.status.code(), Some(2), "{text}");
-    let lines: Vec<&str> = text.lines().filter(|l| !l.contains(" WARN ")).collect();
+    // `model fit`'s progress lines (it fails after training when the disk is full) aside.
+    let lines: Vec<&str> = text
+        .lines()
+        .filter(|l| !l.contains(" WARN ") && !l.starts_with("model fit: "))
+        .collect();
     assert!(
         lines.len() == 1 && lines[0].starts_with("error: ") && lines[0].contains(needle),
         "expected one error line with `{needle}`: {text}"
