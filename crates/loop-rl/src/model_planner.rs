@@ -16,7 +16,7 @@ use rand::Rng;
 use crate::buffer::Transitions;
 use crate::config::TerminalQ;
 use crate::error::{Error, Result};
-use crate::model::{DynamicsModel, FitReport, ModelDynamics, PredictWorkspace};
+use crate::model::{DynamicsModel, EpochProgress, FitReport, ModelDynamics, PredictWorkspace};
 use crate::plan::{Actor, PlanInputs, PlanStats, Planner, Value};
 
 /// A learner that can serve as ARC's actor prior and terminal value (SAC, CRR, PLAS).
@@ -134,6 +134,16 @@ impl ModelPlanner {
     /// the shuffles.
     pub fn fit<R: Rng + ?Sized>(&mut self, data: &Transitions, rng: &mut R) -> Result<FitReport> {
         self.model.fit(data, rng)
+    }
+
+    /// [`ModelPlanner::fit`] that reports each epoch to `progress` as it ends.
+    pub fn fit_with_progress<R: Rng + ?Sized>(
+        &mut self,
+        data: &Transitions,
+        rng: &mut R,
+        progress: &mut dyn FnMut(&EpochProgress<'_>),
+    ) -> Result<FitReport> {
+        self.model.fit_with_progress(data, rng, progress)
     }
 
     pub fn planner(&self, which: PlanFor) -> Result<&Planner> {

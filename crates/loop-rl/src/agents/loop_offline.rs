@@ -20,7 +20,7 @@ use crate::buffer::TransitionData;
 use crate::config::{Config, PlannerConfig};
 use crate::error::{Error, Result};
 use crate::io::{read_json, write_json};
-use crate::model::DynamicsModel;
+use crate::model::{DynamicsModel, EpochProgress};
 use crate::model_planner::{ModelPlanner, PlanFor, PlanningPrior, PriorPlan};
 use crate::plan::Planner;
 use crate::seeding::Seeds;
@@ -234,14 +234,20 @@ impl OfflineLearner for LoopOfflineAgent {
         self.base.pretrain_steps()
     }
 
-    fn prepare(&mut self, data: &TransitionData) -> Result<Option<String>> {
-        let base = self.base.prepare(data)?;
+    fn prepare(
+        &mut self,
+        data: &TransitionData,
+        progress: &mut dyn FnMut(&EpochProgress<'_>),
+    ) -> Result<Option<String>> {
+        let base = self.base.prepare(data, progress)?;
         if self.state.fitted {
             return Ok(base);
         }
         let line = if self.model_dir.is_empty() {
             let t = Instant::now();
-            let report = self.core.fit(&data.transitions(), &mut self.model_rng)?;
+            let report =
+                self.core
+                    .fit_with_progress(&data.transitions(), &mut self.model_rng, progress)?;
             self.core.resize()?;
             self.state.holdout_mse = Some(report.elite_holdout_mse());
             self.state.epochs = Some(report.epochs);

@@ -383,8 +383,13 @@ pub trait OfflineLearner: Learner {
     }
     /// Work before the first gradient step of a fresh run (LOOP: fitting the ensemble on
     /// `data`); returns a line for the log when there was some. The loop checkpoints after it.
-    fn prepare(&mut self, data: &crate::buffer::TransitionData) -> Result<Option<String>> {
-        let _ = data;
+    /// A long preparation reports its progress (a fit's epochs) to `progress`, one line each.
+    fn prepare(
+        &mut self,
+        data: &crate::buffer::TransitionData,
+        progress: &mut dyn FnMut(&crate::model::EpochProgress<'_>),
+    ) -> Result<Option<String>> {
+        let _ = (data, progress);
         Ok(None)
     }
     /// One gradient step on a minibatch of `data`.

@@ -30,7 +30,9 @@ use crate::buffer::{Batch, ReplayBuffer, TransitionData};
 use crate::config::{Config, MopoConfig};
 use crate::error::{Error, Result};
 use crate::io::{read_json, write_json};
-use crate::model::{DynamicsModel, PenalisedScratch, PredictWorkspace, penalised_step};
+use crate::model::{
+    DynamicsModel, EpochProgress, PenalisedScratch, PredictWorkspace, penalised_step,
+};
 use crate::model_planner::PlanningPrior;
 use crate::seeding::Seeds;
 
@@ -358,15 +360,21 @@ impl OfflineLearner for MopoAgent {
         check_dataset(data, self.obs_dim, &self.low, &self.high)
     }
 
-    fn prepare(&mut self, data: &TransitionData) -> Result<Option<String>> {
+    fn prepare(
+        &mut self,
+        data: &TransitionData,
+        progress: &mut dyn FnMut(&EpochProgress<'_>),
+    ) -> Result<Option<String>> {
         if self.state.fitted {
             return Ok(None);
         }
         let line = if self.model_dir.is_empty() {
             let t = Instant::now();
-            let report = self
-                .model
-                .fit(&data.transitions(), &mut self.state.model_rng)?;
+            let report = self.model.fit_with_progress(
+                &data.transitions(),
+                &mut self.state.model_rng,
+                progress,
+            )?;
             self.state.holdout_mse = Some(report.elite_holdout_mse());
             self.state.epochs = Some(report.epochs);
             format!(

@@ -182,21 +182,14 @@ pub fn fit_command(data: &Path, out: &Path, config: &Config, force: bool) -> Res
     let mut model =
         DynamicsModel::new(&cfg, set.obs_dim, set.act_dim, &mut seeds.rng("model-init"))?;
     // An epoch's line at most every `run.log_every_s`, the first and the last always.
-    let every = std::time::Duration::from_secs_f64(config.run.log_every_s);
-    let mut last_line: Option<std::time::Instant> = None;
-    let mut pending: Option<String> = None;
+    let mut lines = crate::train::progress::LineThrottle::new(config.run.log_every_s);
     let report =
         model.fit_with_progress(&set.transitions(), &mut seeds.rng("model"), &mut |p| {
-            let line = p.line();
-            if last_line.is_none_or(|t| t.elapsed() >= every) {
+            if let Some(line) = lines.offer(p.line()) {
                 eprintln!("{line}");
-                last_line = Some(std::time::Instant::now());
-                pending = None;
-            } else {
-                pending = Some(line);
             }
         })?;
-    if let Some(line) = pending {
+    if let Some(line) = lines.flush() {
         eprintln!("{line}");
     }
     crate::io::write_dir_atomic(out, |dir| model.save(dir))?;

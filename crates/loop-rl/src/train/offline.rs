@@ -10,7 +10,7 @@ use super::checkpoint::LoopState;
 use super::envs::{EnvRole, EnvSource, RegistryEnvs, RunHooks, StopFlag, make_env};
 use super::eval::evaluate;
 use super::online::{Resume, Summary, at_step};
-use super::progress::Progress;
+use super::progress::{LineThrottle, Progress};
 use super::run_dir::RunDir;
 use crate::agents::OfflineLearner;
 use crate::buffer::TransitionData;
@@ -167,7 +167,17 @@ pub fn train_offline_with(
     };
     if state.step == 0 {
         // LOOP offline fits its ensemble here; the checkpoint keeps it if the run is stopped.
-        if let Some(line) = agent.prepare(data).map_err(|e| at_step(e, 0, run))? {
+        // A fit's epochs as `model fit` prints them, at most one line every `run.log_every_s`.
+        let mut epochs = LineThrottle::new(config.run.log_every_s);
+        let prepared = agent.prepare(data, &mut |p| {
+            if let Some(line) = epochs.offer(p.line()) {
+                progress.line(&line);
+            }
+        });
+        if let Some(line) = epochs.flush() {
+            progress.line(&line);
+        }
+        if let Some(line) = prepared.map_err(|e| at_step(e, 0, run))? {
             progress.line(&line);
             summary.checkpoint =
                 Some(save(&mut state, agent, &metrics).map_err(|e| at_step(e, 0, run))?);

@@ -89,6 +89,42 @@ impl Progress {
     }
 }
 
+/// Lines of a loop whose length is not known ahead (a model fit's epochs): the first line at
+/// once, then at most one every `every_s` seconds; the last line held back comes from `flush`,
+/// so the final epoch always shows.
+pub struct LineThrottle {
+    every: Duration,
+    last: Option<Instant>,
+    held: Option<String>,
+}
+
+impl LineThrottle {
+    pub fn new(every_s: f64) -> Self {
+        Self {
+            every: Duration::from_secs_f64(every_s),
+            last: None,
+            held: None,
+        }
+    }
+
+    /// `line` when it is due (the first, or `every_s` after the last one given); else holds it.
+    pub fn offer(&mut self, line: String) -> Option<String> {
+        if self.last.is_none_or(|t| t.elapsed() >= self.every) {
+            self.last = Some(Instant::now());
+            self.held = None;
+            Some(line)
+        } else {
+            self.held = Some(line);
+            None
+        }
+    }
+
+    /// The last line held back, if any.
+    pub fn flush(&mut self) -> Option<String> {
+        self.held.take()
+    }
+}
+
 /// The periodic line: the rate counts the steps this process ran (`step - first_step`) in
 /// `secs`, so a resumed run does not credit the checkpoint's steps to this process.
 fn progress_line(
@@ -111,7 +147,23 @@ fn progress_line(
 
 #[cfg(test)]
 mod tests {
-    use super::progress_line;
+    use super::{LineThrottle, progress_line};
+
+    #[test]
+    fn a_throttle_gives_the_first_line_then_holds_until_due_and_flushes_the_last() {
+        let mut slow = LineThrottle::new(3600.0);
+        assert_eq!(slow.offer("a".into()).as_deref(), Some("a"));
+        assert_eq!(slow.offer("b".into()), None);
+        assert_eq!(slow.offer("c".into()), None);
+        assert_eq!(slow.flush().as_deref(), Some("c"));
+        assert_eq!(slow.flush(), None);
+        // Due every time: nothing is held back, so nothing is printed twice.
+        let mut every = LineThrottle::new(0.0);
+        for line in ["a", "b"] {
+            assert_eq!(every.offer(line.into()).as_deref(), Some(line));
+        }
+        assert_eq!(every.flush(), None);
+    }
 
     #[test]
     fn a_resumed_run_counts_its_rate_from_the_checkpoint_step() {

@@ -427,6 +427,26 @@ fn loop_crr_plans_on_crr_resumes_and_sweeps() {
             "{col} {r}, random {random_ref}, expert {expert_ref}"
         );
     }
+    // The ensemble fitted inside `train` reports its epochs as `model fit` does: the first and
+    // the last at least, on stderr and in the run's log, before the fitted-ensemble line.
+    let epochs = last["model_epochs"] as usize;
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let log = std::fs::read_to_string(full.join("train.log")).unwrap();
+    for text in [&*stderr, &log] {
+        let (fit, summary) = text
+            .split_once("ensemble fitted on")
+            .expect("the fit's summary");
+        let shown: Vec<usize> = fit
+            .lines()
+            .filter_map(|l| Some(&l[l.find("model fit: epoch ")? + 17..]))
+            .map(|rest| rest.split(|c: char| !c.is_ascii_digit()).next().unwrap())
+            .map(|n| n.parse().unwrap())
+            .collect();
+        assert_eq!(shown.first(), Some(&1), "{text}");
+        assert_eq!(shown.last(), Some(&epochs), "{text}");
+        assert!(shown.windows(2).all(|w| w[0] < w[1]), "{text}");
+        assert!(!summary.contains("model fit: epoch"), "{text}");
+    }
     for col in [
         "eval_score",
         "eval_base_score",
