@@ -395,6 +395,9 @@ pub fn write(runs: &[RunScores], spec: &AggregateSpec, out: &Path) -> Result<Agg
                 Some(prev) => prev.intersection(&s).copied().collect(),
             });
         }
+        // Only this label's runs: another label may evaluate at other steps (PLAS only after
+        // its VAE's steps, CRR from the start).
+        let label_runs: Vec<RunScores> = of_label.iter().map(|r| (*r).clone()).collect();
         let mut curve = Curve {
             label: (*label).clone(),
             x: Vec::new(),
@@ -407,7 +410,7 @@ pub fn write(runs: &[RunScores], spec: &AggregateSpec, out: &Path) -> Result<Agg
                 at: Some(step),
                 ..spec.clone()
             };
-            let m = score_matrix(runs, &tasks, &at)?;
+            let m = score_matrix(&label_runs, &tasks, &at)?;
             let e = b.estimate(&m[*label], 3000 + k as u64, super::stats::iqm);
             let _ = writeln!(csv, "{label},{step},{},{},{}", e.value, e.low, e.high);
             curve.x.push(step as f64);

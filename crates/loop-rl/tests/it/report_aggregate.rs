@@ -291,3 +291,68 @@ fn aggregate_input_errors_say_what_to_fix() {
     assert!(err(&["--normalise", "atari"]).contains("`none` or `d4rl`"));
     assert!(err(&["--confidence", "95"]).contains("(0, 1)"));
 }
+
+#[test]
+fn labels_evaluated_at_different_steps_each_get_their_own_iqm_curve() {
+    // LOOP-CRR evaluates from the start, LOOP-PLAS only after its VAE's steps: the runs share
+    // their last step only. Each run's score is its last evaluation; each label's IQM curve runs
+    // over the steps its own runs share.
+    let tmp = tempfile::tempdir().unwrap();
+    let runs = tmp.path().join("runs");
+    let labels = [
+        ("loop-crr", [5000, 10000, 15000]),
+        ("loop-plas", [15000, 20000, 25000]),
+    ];
+    for (l, (label, steps)) in labels.iter().enumerate() {
+        for task in ["hopper-medium-v5", "walker2d-medium-v5"] {
+            for seed in 0..3u64 {
+                let run = runs.join(task).join(label).join(seed.to_string());
+                std::fs::create_dir_all(&run).unwrap();
+                std::fs::write(
+                    run.join("config.toml"),
+                    format!(
+                        "[run]\nalgo = \"{label}\"\nseed = {seed}\n[offline]\ndataset = \"d/{task}.hdf5\"\n"
+                    ),
+                )
+                .unwrap();
+                let mut csv = String::from("step,eval_return,env\n");
+                for (k, step) in steps.iter().enumerate() {
+                    let v = 10.0 * (l + 1) as f64 + k as f64 + seed as f64 * 0.5;
+                    csv.push_str(&format!("{step},{v},{task}\n"));
+                }
+                std::fs::write(run.join("metrics.csv"), csv).unwrap();
+            }
+        }
+    }
+    let out = tmp.path().join("r");
+    let o = bin()
+        .arg("report")
+        .arg(&runs)
+        .args(["--aggregate", "--reps", "200", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let curve = read_csv(&out.join("efficiency.csv"), &["label", "step"]);
+    let keys: Vec<&str> = curve.keys().map(String::as_str).collect();
+    assert_eq!(
+        keys,
+        [
+            "loop-crr|10000",
+            "loop-crr|15000",
+            "loop-crr|5000",
+            "loop-plas|15000",
+            "loop-plas|20000",
+            "loop-plas|25000"
+        ]
+    );
+    // At the last step the curve's IQM is the aggregate's (both score each run's last
+    // evaluation): per label, scores base + {0, 0.5, 1} on two tasks, IQM = the middle four's
+    // mean = base + 0.5.
+    let aggregates = read_csv(&out.join("aggregates.csv"), &["label", "aggregate"]);
+    for (label, last, base) in [("loop-crr", 15000, 12.0), ("loop-plas", 25000, 22.0)] {
+        let iqm = aggregates[&format!("{label}|iqm")][0];
+        assert!((iqm - (base + 0.5)).abs() < 1e-9, "{label} IQM {iqm}");
+        assert_eq!(curve[&format!("{label}|{last}")][0], iqm, "{label}");
+    }
+}
