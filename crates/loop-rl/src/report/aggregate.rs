@@ -116,8 +116,8 @@ fn normalise(refs: Option<&References>, v: f64) -> f64 {
 
 /// Per label, per task (in `tasks`' order), the runs' normalised scores at `at` (or at their
 /// last evaluation); runs without a value there are an error naming them.
-pub fn score_matrix(
-    runs: &[RunScores],
+pub fn score_matrix<'a>(
+    runs: impl IntoIterator<Item = &'a RunScores>,
     tasks: &[String],
     spec: &AggregateSpec,
 ) -> Result<BTreeMap<String, Vec<Vec<f64>>>> {
@@ -395,9 +395,6 @@ pub fn write(runs: &[RunScores], spec: &AggregateSpec, out: &Path) -> Result<Agg
                 Some(prev) => prev.intersection(&s).copied().collect(),
             });
         }
-        // Only this label's runs: another label may evaluate at other steps (PLAS only after
-        // its VAE's steps, CRR from the start).
-        let label_runs: Vec<RunScores> = of_label.iter().map(|r| (*r).clone()).collect();
         let mut curve = Curve {
             label: (*label).clone(),
             x: Vec::new(),
@@ -410,7 +407,9 @@ pub fn write(runs: &[RunScores], spec: &AggregateSpec, out: &Path) -> Result<Agg
                 at: Some(step),
                 ..spec.clone()
             };
-            let m = score_matrix(&label_runs, &tasks, &at)?;
+            // Only this label's runs: another label may evaluate at other steps (PLAS only
+            // after its VAE's steps, CRR from the start).
+            let m = score_matrix(of_label.iter().copied(), &tasks, &at)?;
             let e = b.estimate(&m[*label], 3000 + k as u64, super::stats::iqm);
             let _ = writeln!(csv, "{label},{step},{},{},{}", e.value, e.low, e.high);
             curve.x.push(step as f64);

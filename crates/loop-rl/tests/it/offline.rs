@@ -436,9 +436,10 @@ fn loop_crr_plans_on_crr_resumes_and_sweeps() {
         let (fit, summary) = text
             .split_once("ensemble fitted on")
             .expect("the fit's summary");
+        let prefix = "model fit: epoch ";
         let shown: Vec<usize> = fit
             .lines()
-            .filter_map(|l| Some(&l[l.find("model fit: epoch ")? + 17..]))
+            .filter_map(|l| Some(&l[l.find(prefix)? + prefix.len()..]))
             .map(|rest| rest.split(|c: char| !c.is_ascii_digit()).next().unwrap())
             .map(|n| n.parse().unwrap())
             .collect();
