@@ -99,6 +99,21 @@ pub struct AggregateSpec {
     pub taus: Vec<f64>,
 }
 
+/// The metrics columns that hold D4RL's normalised score (100 × (return − random) / (expert −
+/// random)) rather than a return: already on a 0–100 scale.
+pub const SCORE_COLUMNS: [&str; 2] = ["eval_score", "eval_base_score"];
+
+/// The optimality gap's threshold γ when none is given: an expert's score on the scale the runs
+/// are scored on, 100 for a D4RL score column left as it is, else 1 (a normalised score's
+/// expert; rliable's default).
+pub fn default_gamma(metric: &str, references: &BTreeMap<String, References>) -> f64 {
+    if SCORE_COLUMNS.contains(&metric) && references.is_empty() {
+        100.0
+    } else {
+        1.0
+    }
+}
+
 /// What [`write`] wrote.
 #[derive(Debug, Clone)]
 pub struct AggregateFiles {
@@ -225,10 +240,12 @@ pub fn write(runs: &[RunScores], spec: &AggregateSpec, out: &Path) -> Result<Agg
     );
     let _ = writeln!(
         md,
-        "Intervals: {:.0} % stratified-bootstrap percentile intervals, {} samples (seed {}).\n",
+        "Intervals: {:.0} % stratified-bootstrap percentile intervals, {} samples (seed {}); \
+         optimality gap's γ = {}.\n",
         b.confidence * 100.0,
         b.reps,
-        b.seed
+        b.seed,
+        spec.gamma
     );
     if !dropped.is_empty() {
         let _ = writeln!(

@@ -356,3 +356,68 @@ fn labels_evaluated_at_different_steps_each_get_their_own_iqm_curve() {
         assert_eq!(curve[&format!("{label}|{last}")][0], iqm, "{label}");
     }
 }
+
+#[test]
+fn d4rl_score_columns_take_an_experts_100_as_the_optimality_gaps_threshold() {
+    // Offline runs' eval_score is D4RL's normalised score, 0–100: the optimality gap's γ is an
+    // expert's 100 there unless --gamma says otherwise, and D4RL normalisation on top of it is
+    // refused (it would normalise a score as if it were a return).
+    let tmp = tempfile::tempdir().unwrap();
+    let runs = tmp.path().join("runs");
+    for (label, scores) in [
+        ("crr", [40.0, 60.0, 120.0]),
+        ("loop-crr", [70.0, 80.0, 90.0]),
+    ] {
+        for (seed, score) in scores.iter().enumerate() {
+            let run = runs.join(label).join(seed.to_string());
+            std::fs::create_dir_all(&run).unwrap();
+            std::fs::write(
+                run.join("config.toml"),
+                format!(
+                    "[run]\nalgo = \"{label}\"\nseed = {seed}\n[offline]\ndataset = \"d/hopper-medium-v5.hdf5\"\n"
+                ),
+            )
+            .unwrap();
+            std::fs::write(
+                run.join("metrics.csv"),
+                format!("step,eval_score,eval_return\n15000,{score},1000\n"),
+            )
+            .unwrap();
+        }
+    }
+    let aggregate = |extra: &[&str]| {
+        let out = tmp.path().join(format!("r{}", extra.len()));
+        let o = bin()
+            .arg("report")
+            .arg(&runs)
+            .args(["--aggregate", "--metric", "eval_score", "--reps", "200"])
+            .args(extra)
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap();
+        (o, out)
+    };
+    let gap = |out: &Path, label: &str| {
+        read_csv(&out.join("aggregates.csv"), &["label", "aggregate"])
+            [&format!("{label}|optimality_gap")][0]
+    };
+    let (o, out) = aggregate(&[]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("optimality gap's γ = 100"));
+    // 100 − mean(min(score, 100)).
+    assert!((gap(&out, "crr") - (100.0 - 200.0 / 3.0)).abs() < 1e-9);
+    assert!((gap(&out, "loop-crr") - 20.0).abs() < 1e-9);
+    let (o, out) = aggregate(&["--gamma", "50"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!((gap(&out, "crr") - (50.0 - 140.0 / 3.0)).abs() < 1e-9);
+    assert!(gap(&out, "loop-crr").abs() < 1e-9);
+    // Rescaled to 0–1 by --ref, γ is the normalised expert's 1 again.
+    let (o, out) = aggregate(&["--ref", "hopper-medium-v5=0,100"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!((gap(&out, "loop-crr") - 0.2).abs() < 1e-9);
+    let (o, _) = aggregate(&["--normalise", "d4rl"]);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("already D4RL's normalised score"), "{err}");
+}

@@ -40,9 +40,10 @@ pub(crate) struct ReportArgs {
     /// (halfcheetah, hopper, walker2d, ant) with them; `none` (default) only the --ref tasks.
     #[arg(long, default_value = "none", requires = "aggregate")]
     normalise: String,
-    /// With --aggregate: the optimality gap's threshold γ (in normalised score).
-    #[arg(long, default_value_t = 1.0, requires = "aggregate")]
-    gamma: f64,
+    /// With --aggregate: the optimality gap's threshold γ, an expert's score on the scale scored
+    /// [default: 100 for eval_score and eval_base_score without --ref (D4RL's 0–100), else 1]
+    #[arg(long, requires = "aggregate")]
+    gamma: Option<f64>,
     /// With --aggregate: bootstrap samples per interval.
     #[arg(long, default_value_t = 50_000, requires = "aggregate")]
     reps: usize,
@@ -75,8 +76,16 @@ fn cmd_aggregate(args: &ReportArgs) -> anyhow::Result<()> {
             args.reps
         );
     }
-    if !args.gamma.is_finite() {
+    if args.gamma.is_some_and(|g| !g.is_finite()) {
         anyhow::bail!("--gamma must be a finite number");
+    }
+    if args.normalise == "d4rl" && aggregate::SCORE_COLUMNS.contains(&args.metric.as_str()) {
+        anyhow::bail!(
+            "--normalise d4rl with --metric {}: that column is already D4RL's normalised score \
+             (0–100); aggregate it without --normalise, or --metric eval_return with --normalise d4rl \
+             for the 0–1 scale",
+            args.metric
+        );
     }
     let dirs = compare::find_runs(&args.runs)?;
     let mut runs = Vec::new();
@@ -131,11 +140,14 @@ fn cmd_aggregate(args: &ReportArgs) -> anyhow::Result<()> {
         }
         references.insert(task, refs);
     }
+    let gamma = args
+        .gamma
+        .unwrap_or_else(|| aggregate::default_gamma(&args.metric, &references));
     let spec = AggregateSpec {
         metric: args.metric.clone(),
         at: args.at.first().copied(),
         references,
-        gamma: args.gamma,
+        gamma,
         bootstrap: Bootstrap {
             reps: args.reps,
             confidence: args.confidence,
