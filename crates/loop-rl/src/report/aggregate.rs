@@ -226,6 +226,8 @@ pub fn write(runs: &[RunScores], spec: &AggregateSpec, out: &Path) -> Result<Agg
             )),
         if raw.is_empty() {
             "normalised (0 = random, 1 = expert)".to_string()
+        } else if raw.len() == tasks.len() && SCORE_COLUMNS.contains(&spec.metric.as_str()) {
+            "D4RL's normalised score as recorded (0 = random, 100 = expert)".to_string()
         } else if raw.len() == tasks.len() {
             "raw (no references)".to_string()
         } else {

@@ -404,7 +404,9 @@ fn d4rl_score_columns_take_an_experts_100_as_the_optimality_gaps_threshold() {
     };
     let (o, out) = aggregate(&[]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    assert!(String::from_utf8_lossy(&o.stdout).contains("optimality gap's γ = 100"));
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(stdout.contains("optimality gap's γ = 100"), "{stdout}");
+    assert!(stdout.contains("normalised score as recorded (0 = random, 100 = expert)"));
     // 100 − mean(min(score, 100)).
     assert!((gap(&out, "crr") - (100.0 - 200.0 / 3.0)).abs() < 1e-9);
     assert!((gap(&out, "loop-crr") - 20.0).abs() < 1e-9);
