@@ -26,7 +26,10 @@ use std::path::{Path, PathBuf};
 use std::sync::{Arc, Once};
 
 use mujoco_rs::mujoco_c;
-use mujoco_rs::prelude::{MjData, MjModel, log_config, set_log_config};
+use mujoco_rs::prelude::{
+    MjData, MjLogMessage, MjModel, MjtLogLevel, MjtLogTopic, log_config, set_log_config,
+    set_log_handler,
+};
 use rand::{Rng, SeedableRng};
 use rand_distr::StandardNormal;
 use rand_pcg::Pcg64;
@@ -137,6 +140,52 @@ fn quiet_log_file() {
         // thread that wants one waits on the `Once`.
         unsafe { set_log_config(config) };
     });
+}
+
+/// Makes MuJoCo print each distinct warning once per process, on stderr, instead of at every
+/// model load: a run loads its task's model for every environment it makes (training,
+/// evaluation, datasets), and half_cheetah.xml's deprecated `settotalmass` would otherwise
+/// repeat each time. Errors print as before (and end the process, as MuJoCo requires); info
+/// messages print only when untopiced, as MuJoCo's own handler does.
+///
+/// For programs that own the process (the CLI). A library loaded into another program (the
+/// Python bindings, beside the `mujoco` package's own handlers) leaves MuJoCo's handler alone.
+///
+/// # Safety
+/// Call before any other thread exists or anything has used MuJoCo (first thing in `main`).
+pub unsafe fn print_each_warning_once() {
+    // SAFETY: the caller guarantees that no other thread uses MuJoCo yet.
+    unsafe { set_log_handler(print_once) };
+}
+
+/// The messages [`print_once`] has printed (level and text).
+static PRINTED: std::sync::Mutex<std::collections::BTreeSet<String>> =
+    std::sync::Mutex::new(std::collections::BTreeSet::new());
+
+/// The log handler of [`print_each_warning_once`]. Runs across MuJoCo's FFI boundary, where a
+/// panic aborts: nothing here unwraps.
+fn print_once(message: &MjLogMessage) {
+    let label = match message.level() {
+        MjtLogLevel::mjLOG_DEBUG => return,
+        MjtLogLevel::mjLOG_INFO if message.topic() != MjtLogTopic::mjTOPIC_NONE => return,
+        MjtLogLevel::mjLOG_INFO => "INFO",
+        MjtLogLevel::mjLOG_WARNING => "WARNING",
+        MjtLogLevel::mjLOG_ERROR => "ERROR",
+    };
+    let mut text = format!("MuJoCo {label}: {}", message.subject());
+    if let Some(body) = message.body().filter(|b| !b.is_empty()) {
+        text.push('\n');
+        text.push_str(body);
+    }
+    let first = PRINTED
+        .lock()
+        .unwrap_or_else(|poisoned| poisoned.into_inner())
+        .insert(text.clone());
+    if first || message.level() == MjtLogLevel::mjLOG_ERROR {
+        use std::io::Write as _;
+        // Not eprintln!, which panics when stderr is closed.
+        let _ = writeln!(std::io::stderr(), "{text}");
+    }
 }
 
 /// A MuJoCo model and its data, stepped as Gymnasium's `MujocoEnv` steps them.

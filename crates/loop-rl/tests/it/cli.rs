@@ -26,7 +26,7 @@ fn assert_user_error(out: &Output, needle: &str) {
     assert!(!stderr.contains("panicked"), "panic: {stderr}");
     let lines: Vec<&str> = stderr
         .lines()
-        .filter(|l| !l.starts_with("WARNING"))
+        .filter(|l| !l.starts_with("MuJoCo WARNING"))
         .collect();
     assert_eq!(lines.len(), 1, "expected one line, got: {stderr}");
     assert!(lines[0].starts_with("error: "), "{stderr}");
@@ -184,6 +184,38 @@ fn rollout_bad_inputs_are_one_line_errors() {
 
     let f = rollout_files(good_state, |p| std::fs::write(p, b"not numpy").unwrap());
     assert_user_error(&rollout_cmd("Pendulum-v1", &f), "not a readable .npy file");
+}
+
+#[test]
+fn a_mujoco_warning_prints_once_per_run() {
+    // half_cheetah.xml's deprecated `settotalmass` warns at every load of the model, and a run
+    // loads it for each environment it makes (training, evaluation): the CLI prints it once.
+    let tmp = tempfile::tempdir().unwrap();
+    let out = train(
+        &tmp.path().join("run"),
+        &[
+            "--algo",
+            "sac",
+            "--env",
+            "HalfCheetah-v5",
+            "--steps",
+            "200",
+            "--set",
+            "run.eval_every=100",
+            "--set",
+            "run.eval_episodes=1",
+            "--set",
+            "run.threads=1",
+        ],
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let warnings: Vec<&str> = stderr
+        .lines()
+        .filter(|l| l.contains("settotalmass"))
+        .collect();
+    assert_eq!(warnings.len(), 1, "{stderr}");
+    assert!(warnings[0].starts_with("MuJoCo WARNING: "), "{stderr}");
 }
 
 fn train(dir: &Path, extra: &[&str]) -> Output {

@@ -36,7 +36,7 @@ fn assert_user_error(out: &Output, needles: &[&str]) {
     assert!(!stderr.contains("panicked"), "panic: {stderr}");
     let lines: Vec<&str> = stderr
         .lines()
-        .filter(|l| !l.starts_with("WARNING") && !l.starts_with("warning:"))
+        .filter(|l| !l.starts_with("MuJoCo WARNING") && !l.starts_with("warning:"))
         .collect();
     assert_eq!(lines.len(), 1, "expected one line, got: {stderr}");
     assert!(lines[0].starts_with("error: "), "{stderr}");

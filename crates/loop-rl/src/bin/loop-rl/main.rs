@@ -95,6 +95,8 @@ fn main() -> ExitCode {
     unsafe { libc::signal(libc::SIGPIPE, libc::SIG_DFL) };
     // SAFETY: first thing in main, before any other thread exists.
     unsafe { loop_nn::init_threading(None) };
+    // SAFETY: before any other thread exists or anything has loaded a MuJoCo model.
+    unsafe { loop_envs::mujoco::print_each_warning_once() };
     let cli = match Cli::try_parse() {
         Ok(cli) => cli,
         Err(e) if !e.use_stderr() => e.exit(),
