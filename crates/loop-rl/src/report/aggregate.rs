@@ -92,8 +92,10 @@ pub struct AggregateSpec {
     pub at: Option<u64>,
     /// Per task, its references; tasks without are left raw.
     pub references: BTreeMap<String, References>,
-    /// The optimality gap's threshold.
-    pub gamma: f64,
+    /// The optimality gap's threshold; `None`: an expert's score on the scale scored, 100 when
+    /// every task is a D4RL score column left as recorded, else 1 (a normalised score's expert;
+    /// rliable's default).
+    pub gamma: Option<f64>,
     pub bootstrap: Bootstrap,
     /// Thresholds of the performance profiles (empty: 101 from the lowest to the highest score).
     pub taus: Vec<f64>,
@@ -102,17 +104,6 @@ pub struct AggregateSpec {
 /// The metrics columns that hold D4RL's normalised score (100 × (return − random) / (expert −
 /// random)) rather than a return: already on a 0–100 scale.
 pub const SCORE_COLUMNS: [&str; 2] = ["eval_score", "eval_base_score"];
-
-/// The optimality gap's threshold γ when none is given: an expert's score on the scale the runs
-/// are scored on, 100 for a D4RL score column left as it is, else 1 (a normalised score's
-/// expert; rliable's default).
-pub fn default_gamma(metric: &str, references: &BTreeMap<String, References>) -> f64 {
-    if SCORE_COLUMNS.contains(&metric) && references.is_empty() {
-        100.0
-    } else {
-        1.0
-    }
-}
 
 /// What [`write`] wrote.
 #[derive(Debug, Clone)]
@@ -213,6 +204,10 @@ pub fn write(runs: &[RunScores], spec: &AggregateSpec, out: &Path) -> Result<Agg
         .iter()
         .filter(|t| !spec.references.contains_key(*t))
         .collect();
+    let recorded_scores = raw.len() == tasks.len() && SCORE_COLUMNS.contains(&spec.metric.as_str());
+    let gamma = spec
+        .gamma
+        .unwrap_or(if recorded_scores { 100.0 } else { 1.0 });
     let _ = writeln!(
         md,
         "{} runs of {} labels on {} tasks; score: {} {}, {}.",
@@ -226,7 +221,7 @@ pub fn write(runs: &[RunScores], spec: &AggregateSpec, out: &Path) -> Result<Agg
             )),
         if raw.is_empty() {
             "normalised (0 = random, 1 = expert)".to_string()
-        } else if raw.len() == tasks.len() && SCORE_COLUMNS.contains(&spec.metric.as_str()) {
+        } else if recorded_scores {
             "D4RL's normalised score as recorded (0 = random, 100 = expert)".to_string()
         } else if raw.len() == tasks.len() {
             "raw (no references)".to_string()
@@ -247,7 +242,7 @@ pub fn write(runs: &[RunScores], spec: &AggregateSpec, out: &Path) -> Result<Agg
         b.confidence * 100.0,
         b.reps,
         b.seed,
-        spec.gamma
+        gamma
     );
     if !dropped.is_empty() {
         let _ = writeln!(
@@ -277,7 +272,6 @@ pub fn write(runs: &[RunScores], spec: &AggregateSpec, out: &Path) -> Result<Agg
     files.push(path);
 
     // Aggregates.
-    let gamma = spec.gamma;
     let stats: Vec<Statistic> = Aggregate::ALL
         .iter()
         .map(|a| {

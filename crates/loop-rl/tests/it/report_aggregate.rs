@@ -292,6 +292,21 @@ fn aggregate_input_errors_say_what_to_fix() {
     assert!(err(&["--confidence", "95"]).contains("(0, 1)"));
 }
 
+/// An offline run of `label` on the dataset `task` at `dir/<label>/<seed>`: its config and
+/// `metrics.csv`.
+fn write_offline_run(dir: &Path, label: &str, seed: u64, task: &str, metrics_csv: &str) {
+    let run = dir.join(label).join(seed.to_string());
+    std::fs::create_dir_all(&run).unwrap();
+    std::fs::write(
+        run.join("config.toml"),
+        format!(
+            "[run]\nalgo = \"{label}\"\nseed = {seed}\n[offline]\ndataset = \"d/{task}.hdf5\"\n"
+        ),
+    )
+    .unwrap();
+    std::fs::write(run.join("metrics.csv"), metrics_csv).unwrap();
+}
+
 #[test]
 fn labels_evaluated_at_different_steps_each_get_their_own_iqm_curve() {
     // LOOP-CRR evaluates from the start, LOOP-PLAS only after its VAE's steps: the runs share
@@ -306,21 +321,12 @@ fn labels_evaluated_at_different_steps_each_get_their_own_iqm_curve() {
     for (l, (label, steps)) in labels.iter().enumerate() {
         for task in ["hopper-medium-v5", "walker2d-medium-v5"] {
             for seed in 0..3u64 {
-                let run = runs.join(task).join(label).join(seed.to_string());
-                std::fs::create_dir_all(&run).unwrap();
-                std::fs::write(
-                    run.join("config.toml"),
-                    format!(
-                        "[run]\nalgo = \"{label}\"\nseed = {seed}\n[offline]\ndataset = \"d/{task}.hdf5\"\n"
-                    ),
-                )
-                .unwrap();
                 let mut csv = String::from("step,eval_return,env\n");
                 for (k, step) in steps.iter().enumerate() {
                     let v = 10.0 * (l + 1) as f64 + k as f64 + seed as f64 * 0.5;
                     csv.push_str(&format!("{step},{v},{task}\n"));
                 }
-                std::fs::write(run.join("metrics.csv"), csv).unwrap();
+                write_offline_run(&runs.join(task), label, seed, task, &csv);
             }
         }
     }
@@ -369,20 +375,8 @@ fn d4rl_score_columns_take_an_experts_100_as_the_optimality_gaps_threshold() {
         ("loop-crr", [70.0, 80.0, 90.0]),
     ] {
         for (seed, score) in scores.iter().enumerate() {
-            let run = runs.join(label).join(seed.to_string());
-            std::fs::create_dir_all(&run).unwrap();
-            std::fs::write(
-                run.join("config.toml"),
-                format!(
-                    "[run]\nalgo = \"{label}\"\nseed = {seed}\n[offline]\ndataset = \"d/hopper-medium-v5.hdf5\"\n"
-                ),
-            )
-            .unwrap();
-            std::fs::write(
-                run.join("metrics.csv"),
-                format!("step,eval_score,eval_return\n15000,{score},1000\n"),
-            )
-            .unwrap();
+            let csv = format!("step,eval_score,eval_return\n15000,{score},1000\n");
+            write_offline_run(&runs, label, seed as u64, "hopper-medium-v5", &csv);
         }
     }
     let aggregate = |extra: &[&str]| {

@@ -41,7 +41,7 @@ pub(crate) struct ReportArgs {
     #[arg(long, default_value = "none", requires = "aggregate")]
     normalise: String,
     /// With --aggregate: the optimality gap's threshold γ, an expert's score on the scale scored
-    /// [default: 100 for eval_score and eval_base_score without --ref (D4RL's 0–100), else 1]
+    /// [default: 100 for eval_score and eval_base_score without references (D4RL's 0–100), else 1]
     #[arg(long, requires = "aggregate")]
     gamma: Option<f64>,
     /// With --aggregate: bootstrap samples per interval.
@@ -140,14 +140,11 @@ fn cmd_aggregate(args: &ReportArgs) -> anyhow::Result<()> {
         }
         references.insert(task, refs);
     }
-    let gamma = args
-        .gamma
-        .unwrap_or_else(|| aggregate::default_gamma(&args.metric, &references));
     let spec = AggregateSpec {
         metric: args.metric.clone(),
         at: args.at.first().copied(),
         references,
-        gamma,
+        gamma: args.gamma,
         bootstrap: Bootstrap {
             reps: args.reps,
             confidence: args.confidence,
