@@ -21,7 +21,9 @@
 //! Overrides apply in the order grid, task, algorithm, variant; the most specific preset wins
 //! (variant, algorithm, task, grid). A cell's label is its algorithm's (`label`, else the algorithm's name), joined with its
 //! variant's by `-`; it becomes the run's `run.label`, so `loop-rl report` groups by it. Paths in
-//! the file are relative to the file's directory.
+//! the file (datasets, `config`, and the path settings of [`PATH_KEYS`] in any `set`) are relative
+//! to the file's directory, and each cell stores them absolute, so a cell runs the same from any
+//! working directory (a Slurm task's, `grid run-cell`'s).
 
 use std::path::{Path, PathBuf};
 
@@ -131,6 +133,9 @@ const IDENTITY_KEYS: [(&str, &str); 5] = [
     ("offline.dataset", "datasets"),
     ("run.label", "algos' label or a variant's label"),
 ];
+
+/// Settings whose value is a path: a relative one in a grid file is relative to the file.
+pub const PATH_KEYS: [&str; 1] = ["offline.model"];
 
 /// A typed config override: key path and value.
 type Override = (String, toml::Value);
@@ -317,9 +322,24 @@ pub fn parse(text: &str, base: &Path) -> Result<Vec<Cell>> {
         }
         Ok(())
     };
+    // Path settings are made absolute against the grid file's directory, as dataset paths are.
+    let absolute_paths = |set: &mut Overrides| {
+        for (k, v) in set.iter_mut() {
+            if let toml::Value::String(p) = v
+                && PATH_KEYS.contains(&k.as_str())
+                && !p.is_empty()
+            {
+                *p = absolute(Path::new(p.as_str())).display().to_string();
+            }
+        }
+    };
     let mut grid_set = Vec::new();
     flatten("", &grid.set, &mut grid_set);
     check_set(&grid_set, "[set]")?;
+    absolute_paths(&mut grid_set);
+    for (_, _, _, set) in tasks.iter_mut() {
+        absolute_paths(set);
+    }
     for (name, _, preset, set) in &tasks {
         check_label(name, "task")?;
         if let Some(p) = preset {
@@ -354,6 +374,8 @@ pub fn parse(text: &str, base: &Path) -> Result<Vec<Cell>> {
             check_preset(p)?;
         }
         check_set(&set, &format!("algorithm `{label}`"))?;
+        let mut set = set;
+        absolute_paths(&mut set);
         algos.push((label, algo, preset, set));
     }
     // (label, preset, set); one unlabelled entry when the grid has no variants.
@@ -366,6 +388,7 @@ pub fn parse(text: &str, base: &Path) -> Result<Vec<Cell>> {
         let mut set = Vec::new();
         flatten("", &v.set, &mut set);
         check_set(&set, &format!("variant `{}`", v.label))?;
+        absolute_paths(&mut set);
         variants.push((Some(v.label.clone()), v.preset.clone(), set));
     }
     if variants.is_empty() {
@@ -536,6 +559,78 @@ preset = "pendulum"
         assert!(cells[0].set.contains(&(
             "offline.dataset".into(),
             "/g/d/hopper-medium-v5.hdf5".into()
+        )));
+    }
+
+    #[test]
+    fn path_settings_are_relative_to_the_grid_file_like_dataset_paths() {
+        let cells = parse(
+            r#"
+datasets = [
+  { path = "../data/hopper-medium-v5.hdf5", set = { "offline.model" = "../models/hopper-medium-v5" } },
+  "../data/walker2d-medium-v5.hdf5",
+]
+algos = ["loop-crr", { algo = "loop-plas", set = { "offline.model" = "/abs/models/m" } }]
+seeds = [0]
+[set]
+"offline.model" = "models/shared"
+[[variant]]
+label = "own"
+set = { offline = { model = "" } }
+"#,
+            Path::new("/g/grids"),
+        )
+        .unwrap();
+        // The last setting of offline.model in a cell's overrides is the one that applies.
+        let model = |i: usize| {
+            let c = &cells[i];
+            let v = c.set.iter().rev().find(|(k, _)| k == "offline.model");
+            (
+                c.dir.display().to_string(),
+                v.unwrap().1.as_str().unwrap().to_string(),
+            )
+        };
+        // [set]'s relative path, then the dataset's own, both from /g/grids; an absolute path
+        // stays; the variant's empty value (fit the ensemble in the run) stays empty.
+        assert!(
+            cells[0]
+                .set
+                .contains(&("offline.model".into(), "/g/grids/models/shared".into()))
+        );
+        assert_eq!(
+            cells[0]
+                .set
+                .iter()
+                .filter(|(k, _)| k == "offline.model")
+                .count(),
+            3
+        );
+        assert!(cells[0].set.contains(&(
+            "offline.model".into(),
+            "/g/grids/../models/hopper-medium-v5".into()
+        )));
+        assert_eq!(
+            model(0),
+            ("hopper-medium-v5/loop-crr-own/0".into(), "".into())
+        );
+        assert!(
+            cells[1]
+                .set
+                .contains(&("offline.model".into(), "/abs/models/m".into()))
+        );
+        assert_eq!(
+            cells[2]
+                .set
+                .iter()
+                .find(|(k, _)| k == "offline.model")
+                .unwrap()
+                .1
+                .as_str(),
+            Some("/g/grids/models/shared")
+        );
+        assert!(cells[2].set.contains(&(
+            "offline.dataset".into(),
+            "/g/grids/../data/walker2d-medium-v5.hdf5".into()
         )));
     }
 }

@@ -292,8 +292,32 @@ fn every_documented_grid_parses_and_its_online_cells_resolve() {
         let cells = grid::spec::parse_file(&file).unwrap_or_else(|e| panic!("{e}"));
         assert!(!cells.is_empty(), "{}", file.display());
         for cell in cells {
-            // Dataset cells need the datasets (their grid's header says how to make them).
-            if cell.set.iter().any(|(k, _)| k == "offline.dataset") {
+            // Dataset cells need the datasets (their grid's header says how to make them). Their
+            // ensembles are found from the grid file, as the datasets are: beside them.
+            let path_of = |key: &str| {
+                cell.set
+                    .iter()
+                    .rev()
+                    .find(|(k, _)| k == key)
+                    .map(|(_, v)| PathBuf::from(v.as_str().unwrap()))
+            };
+            if let Some(dataset) = path_of("offline.dataset") {
+                if let Some(model) = path_of("offline.model") {
+                    assert!(
+                        model.is_absolute(),
+                        "{}: {}",
+                        file.display(),
+                        model.display()
+                    );
+                    assert_eq!(
+                        model.ancestors().nth(2),
+                        dataset.ancestors().nth(3),
+                        "{}: {} beside {}",
+                        file.display(),
+                        model.display(),
+                        dataset.display()
+                    );
+                }
                 continue;
             }
             let resolved = loop_rl::train::setup::resolve(&cell.layers())
