@@ -96,10 +96,12 @@ pub fn prepare(grid_file: &Path, root: &Path) -> Result<Grid> {
         let stored = open(root)?;
         if stored.cells != grid.cells {
             return Err(Error::Input(format!(
-                "{} holds another grid ({}, {} cells); run that one again to continue it, or choose another --out",
+                "{} holds another grid ({}, {} cells; {}); run that one again to continue it (`loop-rl grid run-cell {} N` continues any of its cells), or choose another --out",
                 root.display(),
                 stored.source.display(),
-                stored.cells.len()
+                stored.cells.len(),
+                first_difference(&stored.cells, &grid.cells),
+                root.display(),
             )));
         }
         return Ok(stored);
@@ -112,6 +114,47 @@ pub fn prepare(grid_file: &Path, root: &Path) -> Result<Grid> {
     std::fs::write(&tmp, text).at(&tmp)?;
     std::fs::rename(&tmp, root.join(GRID_JSON)).at(root.join(GRID_JSON))?;
     Ok(grid)
+}
+
+/// The first way the stored cells differ from a grid file's, for the error that refuses it.
+fn first_difference(stored: &[spec::Cell], file: &[spec::Cell]) -> String {
+    let Some((a, b)) = stored.iter().zip(file).find(|(a, b)| a != b) else {
+        let n = file.len();
+        return format!("this file has {n} cell{}", if n == 1 { "" } else { "s" });
+    };
+    if a.dir != b.dir {
+        return format!(
+            "its cell {} is {}, this file's {}",
+            a.index,
+            a.name(),
+            b.name()
+        );
+    }
+    let here = format!("its cell {} ({})", a.index, a.name());
+    if a.preset != b.preset || a.config_file != b.config_file {
+        return format!("{here} has another preset or config file than this file's");
+    }
+    // The last value of each key is the one that applies.
+    let value = |set: &[(String, toml::Value)], key: &str| {
+        set.iter()
+            .rev()
+            .find(|(k, _)| k == key)
+            .map_or("unset".to_string(), |(_, v)| v.to_string())
+    };
+    let key = a
+        .set
+        .iter()
+        .chain(&b.set)
+        .map(|(k, _)| k.as_str())
+        .find(|k| value(&a.set, k) != value(&b.set, k));
+    match key {
+        Some(k) => format!(
+            "{here} has {k} = {}, this file's {}",
+            value(&a.set, k),
+            value(&b.set, k)
+        ),
+        None => format!("{here} has its settings in another order than this file's"),
+    }
 }
 
 /// How to train cell `index` of the grid in `root`: `None` when it is done; else a new run, or
@@ -132,4 +175,48 @@ pub fn start_cell(root: &Path, grid: &Grid, index: usize) -> Result<Option<Start
 /// The log file of cell `index`'s processes (appended to by every attempt).
 pub fn cell_log(root: &Path, index: usize) -> PathBuf {
     root.join(GRID_STATE).join(format!("cell-{index}.log"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const GRID: &str = "tasks = [\"Pendulum-v1\"]\nalgos = [\"sac\"]\nseeds = [0, 1]\n[set]\n";
+
+    #[test]
+    fn a_directory_of_another_grid_is_refused_with_the_first_difference() {
+        let tmp = tempfile::tempdir().unwrap();
+        let root = tmp.path().join("out");
+        let write = |name: &str, text: &str| {
+            let path = tmp.path().join(name);
+            std::fs::write(&path, text).unwrap();
+            path
+        };
+        let a = write("a.toml", &format!("{GRID}\"run.steps\" = 1000\n"));
+        prepare(&a, &root).unwrap();
+        // The same file again continues the grid.
+        assert_eq!(prepare(&a, &root).unwrap().cells.len(), 2);
+        let err = |file: &Path| prepare(file, &root).unwrap_err().to_string();
+        let e = err(&write("b.toml", &format!("{GRID}\"run.steps\" = 2000\n")));
+        assert!(
+            e.contains("its cell 0 (Pendulum-v1/sac/0) has run.steps = 1000, this file's 2000"),
+            "{e}"
+        );
+        assert!(e.contains("grid run-cell"), "{e}");
+        let one_seed = GRID.replace("[0, 1]", "[0]");
+        let e = err(&write(
+            "c.toml",
+            &format!("{one_seed}\"run.steps\" = 1000\n"),
+        ));
+        assert!(e.contains("this file has 1 cell)"), "{e}");
+        let other_seed = GRID.replace("[0, 1]", "[0, 2]");
+        let e = err(&write(
+            "d.toml",
+            &format!("{other_seed}\"run.steps\" = 1000\n"),
+        ));
+        assert!(
+            e.contains("its cell 1 is Pendulum-v1/sac/1, this file's Pendulum-v1/sac/2"),
+            "{e}"
+        );
+    }
 }
