@@ -71,28 +71,18 @@ pub fn open(root: &Path) -> Result<Grid> {
 /// settings): running a grid again continues it.
 pub fn prepare(grid_file: &Path, root: &Path) -> Result<Grid> {
     let cells = spec::parse_file(grid_file)?;
+    let mut configs = Vec::with_capacity(cells.len());
     for cell in &cells {
         let resolved = train::resolve(&cell.layers())
             .map_err(|e| Error::Input(format!("cell {} ({}): {e}", cell.index, cell.name())))?;
-        let dir = root.join(&cell.dir);
-        // A run the cell would continue must be the cell's own.
-        if dir.join("config.toml").exists() {
-            let (_, existing) = RunDir::open(&dir)?;
-            if existing != resolved.config {
-                return Err(Error::Input(format!(
-                    "{} holds a run with another config than cell {} of {}; choose another --out (results are never overwritten)",
-                    dir.display(),
-                    cell.index,
-                    grid_file.display()
-                )));
-            }
-        }
+        configs.push(resolved.config);
     }
     let grid = Grid {
         source: std::fs::canonicalize(grid_file).unwrap_or_else(|_| grid_file.to_path_buf()),
         cells,
     };
-    if root.join(GRID_JSON).exists() {
+    // Another grid's directory is named as such before any of its runs is compared.
+    let stored = if root.join(GRID_JSON).exists() {
         let stored = open(root)?;
         if stored.cells != grid.cells {
             return Err(Error::Input(format!(
@@ -104,6 +94,26 @@ pub fn prepare(grid_file: &Path, root: &Path) -> Result<Grid> {
                 root.display(),
             )));
         }
+        Some(stored)
+    } else {
+        None
+    };
+    // A run the cell would continue must be the cell's own.
+    for (cell, config) in grid.cells.iter().zip(&configs) {
+        let dir = root.join(&cell.dir);
+        if dir.join("config.toml").exists() {
+            let (_, existing) = RunDir::open(&dir)?;
+            if existing != *config {
+                return Err(Error::Input(format!(
+                    "{} holds a run with another config than cell {} of {}; choose another --out (results are never overwritten)",
+                    dir.display(),
+                    cell.index,
+                    grid_file.display()
+                )));
+            }
+        }
+    }
+    if let Some(stored) = stored {
         return Ok(stored);
     }
     std::fs::create_dir_all(root.join(GRID_STATE)).at(root)?;
@@ -193,9 +203,12 @@ mod tests {
             path
         };
         let a = write("a.toml", &format!("{GRID}\"run.steps\" = 1000\n"));
-        prepare(&a, &root).unwrap();
-        // The same file again continues the grid.
+        let grid = prepare(&a, &root).unwrap();
+        // Cell 0's run has begun: the same file again continues the grid.
+        start_cell(&root, &grid, 0).unwrap().unwrap();
+        assert!(root.join("Pendulum-v1/sac/0/config.toml").is_file());
         assert_eq!(prepare(&a, &root).unwrap().cells.len(), 2);
+        // Another file is named as another grid, not only as another config for cell 0's run.
         let err = |file: &Path| prepare(file, &root).unwrap_err().to_string();
         let e = err(&write("b.toml", &format!("{GRID}\"run.steps\" = 2000\n")));
         assert!(
