@@ -126,7 +126,8 @@ impl LineThrottle {
 }
 
 /// The periodic line: the rate counts the steps this process ran (`step - first_step`) in
-/// `secs`, so a resumed run does not credit the checkpoint's steps to this process.
+/// `secs`, so a resumed run does not credit the checkpoint's steps to this process. Rates under
+/// 10 keep a decimal (a LOOP run on MuJoCo makes 2–5 steps/s); the ETA reads as a clock.
 fn progress_line(
     step: usize,
     total: usize,
@@ -135,14 +136,34 @@ fn progress_line(
     latest_eval: Option<(f64, f64)>,
 ) -> String {
     let rate = step.saturating_sub(first_step) as f64 / secs.max(1e-9);
-    let eta = total.saturating_sub(step) as f64 / rate.max(1e-9);
+    let rate_text = if rate < 9.95 {
+        format!("{rate:.1}")
+    } else {
+        format!("{rate:.0}")
+    };
+    let eta = if rate > 0.0 {
+        clock(total.saturating_sub(step) as f64 / rate)
+    } else {
+        "?".into()
+    };
     let eval = latest_eval
         .map(|(m, s)| format!("  last eval {m:.1} ± {s:.1}"))
         .unwrap_or_default();
     format!(
-        "step {step}/{total} ({:.0} %)  {rate:.0} steps/s  ETA {eta:.0} s{eval}",
+        "step {step}/{total} ({:.0} %)  {rate_text} steps/s  ETA {eta}{eval}",
         100.0 * step as f64 / total as f64
     )
+}
+
+/// Seconds as `M:SS`, or `H:MM:SS` from an hour on.
+fn clock(secs: f64) -> String {
+    let s = secs.round() as u64;
+    let (h, m, s) = (s / 3600, s / 60 % 60, s % 60);
+    if h > 0 {
+        format!("{h}:{m:02}:{s:02}")
+    } else {
+        format!("{m}:{s:02}")
+    }
 }
 
 #[cfg(test)]
@@ -167,13 +188,21 @@ mod tests {
 
     #[test]
     fn a_resumed_run_counts_its_rate_from_the_checkpoint_step() {
-        // 500 steps in 100 s after resuming at 22 500: 5 steps/s, 1500 s to go.
+        // 500 steps in 100 s after resuming at 22 500: 5 steps/s, 7000 steps (1400 s) to go.
         let line = progress_line(23_000, 30_000, 22_500, 100.0, Some((1418.4, 0.0)));
         assert_eq!(
             line,
-            "step 23000/30000 (77 %)  5 steps/s  ETA 1400 s  last eval 1418.4 ± 0.0"
+            "step 23000/30000 (77 %)  5.0 steps/s  ETA 23:20  last eval 1418.4 ± 0.0"
         );
         let fresh = progress_line(500, 1000, 0, 100.0, None);
-        assert_eq!(fresh, "step 500/1000 (50 %)  5 steps/s  ETA 100 s");
+        assert_eq!(fresh, "step 500/1000 (50 %)  5.0 steps/s  ETA 1:40");
+        // A slow run: 3600 steps in 1500 s is 2.4 steps/s, 26 400 steps (11 000 s) to go.
+        let slow = progress_line(3600, 30_000, 0, 1500.0, None);
+        assert_eq!(slow, "step 3600/30000 (12 %)  2.4 steps/s  ETA 3:03:20");
+        // A fast one keeps whole steps; no step yet has no ETA.
+        let fast = progress_line(5000, 10_000, 0, 10.0, None);
+        assert_eq!(fast, "step 5000/10000 (50 %)  500 steps/s  ETA 0:10");
+        let none = progress_line(100, 1000, 100, 5.0, None);
+        assert_eq!(none, "step 100/1000 (10 %)  0.0 steps/s  ETA ?");
     }
 }
