@@ -3,12 +3,15 @@
 //! the simulator.
 //!
 //! - Acting: MPPI over H imagined rewards plus γ^H V(s_{H+1}) (the planner's state-value mode),
-//!   warm-started from the previous step's plan, as LOOP's planner is.
+//!   warm-started from the previous step's plan, as LOOP's planner is. `planner.kind = cem`
+//!   plans with CEM instead, to act and for the targets (appendix D.2 speaks of "the limited
+//!   computation of CEM used for the value function update").
 //! - Learning V: every `polo.update_every` steps, `polo.value_updates` times, `polo.value_batch`
 //!   states are drawn IID from the replay buffer; each is planned from cold (no warm start: the
 //!   states are unrelated, the amortisation LOOP and PETS rely on is lost, which is the cost the
-//!   paper points to) with the current V, and the planner's softmax-weighted H-step return of its
-//!   last iteration is the state's target; one Adam step regresses V on the batch.
+//!   paper points to) with the current V, and the weighted mean H-step return of the planner's
+//!   last iteration is the state's target (MPPI: softmax weights; CEM: the mean over its
+//!   elites); one Adam step regresses V on the batch.
 //!
 //! There is no actor and no Q: unlike LOOP, the value is that of the planner itself (the H-step
 //! lookahead policy's, with V as its own bootstrap).
@@ -203,7 +206,7 @@ impl PoloAgent {
     }
 
     /// The value target of one state: a cold plan from `state_row` with the current V, its
-    /// last iteration's softmax-weighted return.
+    /// last iteration's weighted mean return (softmax weights, or CEM's elites).
     fn plan_target(&mut self) -> Result<f32> {
         self.target_planner.reset();
         let mut value = StateValue {

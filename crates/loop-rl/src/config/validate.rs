@@ -408,12 +408,6 @@ impl Config {
                     .into(),
             );
         }
-        if r.algo == Algo::Polo && self.planner.kind == PlannerKind::Cem {
-            return bad(
-                "polo plans with MPPI (its softmax-weighted return is the value target): set planner.kind = mppi (or arc, read as MPPI)"
-                    .into(),
-            );
-        }
         let mopo = matches!(r.algo, Algo::Mopo | Algo::LoopMopo);
         if mopo && !self.model.learn_reward {
             return bad(format!(

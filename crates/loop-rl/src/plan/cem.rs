@@ -26,3 +26,28 @@ pub(super) fn update(p: &mut Planner) {
     let alpha = p.cfg.momentum as f32;
     p.weighted_update(alpha, alpha);
 }
+
+#[cfg(test)]
+mod tests {
+    use crate::config::{PlannerConfig, PlannerKind};
+    use crate::plan::Planner;
+
+    #[test]
+    fn the_stats_are_the_elites_mean_and_best_score() {
+        let cfg = PlannerConfig {
+            kind: PlannerKind::Cem,
+            population: 6,
+            cem_elites: 3,
+            ..PlannerConfig::default()
+        };
+        let mut p = Planner::new(&cfg, 0.99, 2, &[-1.0], &[1.0]).unwrap();
+        // The three best of six, a NaN ranking last: 4, 2.5 and −1.
+        p.score
+            .copy_from_slice(&[-3.0, 4.0, f64::NAN, 2.5, -1.0, -7.0]);
+        super::update(&mut p);
+        let s = p.stats();
+        assert_eq!(s.best_return, 4.0);
+        assert_eq!(s.mean_return, (4.0 + 2.5 - 1.0) / 3.0);
+        assert_eq!(p.weight, [0.0, 1.0 / 3.0, 0.0, 1.0 / 3.0, 1.0 / 3.0, 0.0]);
+    }
+}

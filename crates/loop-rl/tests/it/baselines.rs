@@ -7,7 +7,7 @@ use loop_envs::{BoxSpace, TaskFns};
 use loop_rl::agents::sac_ve::{Expansion, value_expansion_rows};
 use loop_rl::agents::{CriticTarget, SacAgent};
 use loop_rl::buffer::{Batch, Transition};
-use loop_rl::config::MbpoConfig;
+use loop_rl::config::{MbpoConfig, PlannerKind};
 use loop_rl::model_planner::PlanningPrior;
 use loop_rl::plan::Dynamics;
 use loop_rl::{Config, ConfigBuilder, Seeds};
@@ -334,24 +334,34 @@ fn sac_ve_and_loop_sarsa_learn_through_the_online_loop() {
 
 #[test]
 fn polo_plans_its_value_targets_from_replay_states_on_schedule() {
-    let tmp = tempfile::tempdir().unwrap();
-    let rows = train_to_end(&config("polo", 400), tmp.path());
-    let last = rows.last().unwrap();
-    // Value rounds at steps 150, 152, …, 400 (past the warm-up and the first fit at 100, every
-    // 2nd step): 126 rounds of one gradient step on 4 planned states.
-    assert_eq!(last["target_plans"], 504.0);
-    assert_eq!(last["model_fits"], 4.0);
-    assert!(
-        last["value_loss"].is_finite() && last["value_ms"] > 0.0,
-        "{last:?}"
-    );
-    assert!(
-        last["plan_ms"] > 0.0 && last["eval_return"].is_finite(),
-        "{last:?}"
-    );
-    // A target is a planned return: Pendulum's rewards are never positive, so neither are the
-    // returns the planner finds once V has learned from them.
-    assert!(last["value_target"] < 0.0, "{last:?}");
+    // MPPI (POLO's optimiser; `arc` is read as MPPI) and CEM (`planner.kind = cem`, which
+    // appendix D.2 names for the value update) plan the same number of targets.
+    let mut targets = Vec::new();
+    for kind in [PlannerKind::Arc, PlannerKind::Cem] {
+        let tmp = tempfile::tempdir().unwrap();
+        let mut cfg = config("polo", 400);
+        cfg.planner.kind = kind;
+        let rows = train_to_end(&cfg, tmp.path());
+        let last = rows.last().unwrap();
+        // Value rounds at steps 150, 152, …, 400 (past the warm-up and the first fit at 100,
+        // every 2nd step): 126 rounds of one gradient step on 4 planned states.
+        assert_eq!(last["target_plans"], 504.0, "{kind:?}");
+        assert_eq!(last["model_fits"], 4.0, "{kind:?}");
+        assert!(
+            last["value_loss"].is_finite() && last["value_ms"] > 0.0,
+            "{kind:?}: {last:?}"
+        );
+        assert!(
+            last["plan_ms"] > 0.0 && last["eval_return"].is_finite(),
+            "{kind:?}: {last:?}"
+        );
+        // A target is a planned return: Pendulum's rewards are never positive, so neither are
+        // the returns the planner finds once V has learned from them.
+        assert!(last["value_target"] < 0.0, "{kind:?}: {last:?}");
+        targets.push(last["value_target"]);
+    }
+    // The switch reaches the planner: the same seed plans other targets.
+    assert_ne!(targets[0], targets[1]);
 }
 
 /// LOOP-MOPO (appendix D.7) on the test config, with Table 8's ReLU model and rollout length 1.
@@ -493,8 +503,6 @@ fn baseline_config_errors_name_the_key_and_the_fix() {
     assert!(e.contains("mbpo.real_ratio"), "{e}");
     let e = err("[run]\nalgo = \"polo\"\n[planner]\nhorizon = 0\n");
     assert!(e.contains("planner.horizon") && e.contains("polo"), "{e}");
-    let e = err("[run]\nalgo = \"polo\"\n[planner]\nkind = \"cem\"\n");
-    assert!(e.contains("planner.kind = mppi"), "{e}");
     let e = err("[polo]\nvalue_batch = 0\n");
     assert!(e.contains("polo.value_batch"), "{e}");
     let e = err("[run]\nalgo = \"loop-mopo\"\n[model]\nlearn_reward = false\n");
