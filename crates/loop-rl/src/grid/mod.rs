@@ -144,24 +144,21 @@ fn first_difference(stored: &[spec::Cell], file: &[spec::Cell]) -> String {
     if a.preset != b.preset || a.config_file != b.config_file {
         return format!("{here} has another preset or config file than this file's");
     }
-    // The last value of each key is the one that applies.
-    let value = |set: &[(String, toml::Value)], key: &str| {
-        set.iter()
-            .rev()
-            .find(|(k, _)| k == key)
-            .map_or("unset".to_string(), |(_, v)| v.to_string())
+    let value = |cell: &spec::Cell, key: &str| {
+        cell.setting(key)
+            .map_or("unset".to_string(), |v| v.to_string())
     };
     let key = a
         .set
         .iter()
         .chain(&b.set)
         .map(|(k, _)| k.as_str())
-        .find(|k| value(&a.set, k) != value(&b.set, k));
+        .find(|k| value(a, k) != value(b, k));
     match key {
         Some(k) => format!(
             "{here} has {k} = {}, this file's {}",
-            value(&a.set, k),
-            value(&b.set, k)
+            value(a, k),
+            value(b, k)
         ),
         None => format!("{here} has its settings in another order than this file's"),
     }

@@ -90,11 +90,8 @@ pub fn script(
         .iter()
         .map(|&i| {
             grid.cells[i]
-                .set
-                .iter()
-                .rev()
-                .find(|(k, _)| k == "run.threads")
-                .and_then(|(_, v)| v.as_integer())
+                .setting("run.threads")
+                .and_then(|v| v.as_integer())
                 .unwrap_or(1) as usize
         })
         .max()

@@ -173,6 +173,16 @@ impl Cell {
     pub fn name(&self) -> String {
         format!("{}/{}/{}", self.task, self.label, self.seed)
     }
+
+    /// The value this cell sets `key` to: the last of its overrides that names it (overrides
+    /// apply in order).
+    pub fn setting(&self, key: &str) -> Option<&toml::Value> {
+        self.set
+            .iter()
+            .rev()
+            .find(|(k, _)| k == key)
+            .map(|(_, v)| v)
+    }
 }
 
 /// Flattens a table of overrides (`"run.steps" = 1` or `run.steps = 1`, which TOML nests) into
@@ -337,15 +347,13 @@ pub fn parse(text: &str, base: &Path) -> Result<Vec<Cell>> {
     flatten("", &grid.set, &mut grid_set);
     check_set(&grid_set, "[set]")?;
     absolute_paths(&mut grid_set);
-    for (_, _, _, set) in tasks.iter_mut() {
-        absolute_paths(set);
-    }
-    for (name, _, preset, set) in &tasks {
+    for (name, _, preset, set) in tasks.iter_mut() {
         check_label(name, "task")?;
         if let Some(p) = preset {
             check_preset(p)?;
         }
         check_set(set, &format!("task `{name}`"))?;
+        absolute_paths(set);
     }
     if let Some(p) = &grid.preset {
         check_preset(p)?;
@@ -354,7 +362,7 @@ pub fn parse(text: &str, base: &Path) -> Result<Vec<Cell>> {
     // (label, algo, preset, set)
     let mut algos = Vec::new();
     for entry in &grid.algos {
-        let (algo, label, preset, set) = match entry {
+        let (algo, label, preset, mut set) = match entry {
             AlgoEntry::Name(a) => (a.clone(), a.clone(), None, Vec::new()),
             AlgoEntry::Table(t) => {
                 let mut set = Vec::new();
@@ -374,7 +382,6 @@ pub fn parse(text: &str, base: &Path) -> Result<Vec<Cell>> {
             check_preset(p)?;
         }
         check_set(&set, &format!("algorithm `{label}`"))?;
-        let mut set = set;
         absolute_paths(&mut set);
         algos.push((label, algo, preset, set));
     }
@@ -581,52 +588,42 @@ set = { offline = { model = "" } }
             Path::new("/g/grids"),
         )
         .unwrap();
-        // The last setting of offline.model in a cell's overrides is the one that applies.
-        let model = |i: usize| {
-            let c = &cells[i];
-            let v = c.set.iter().rev().find(|(k, _)| k == "offline.model");
-            (
-                c.dir.display().to_string(),
-                v.unwrap().1.as_str().unwrap().to_string(),
-            )
-        };
-        // [set]'s relative path, then the dataset's own, both from /g/grids; an absolute path
-        // stays; the variant's empty value (fit the ensemble in the run) stays empty.
-        assert!(
-            cells[0]
-                .set
-                .contains(&("offline.model".into(), "/g/grids/models/shared".into()))
-        );
-        assert_eq!(
-            cells[0]
+        // Every offline.model a cell sets, in the order they apply: [set]'s relative path and
+        // the dataset's own, both from /g/grids; an absolute path stays; the variant's empty
+        // value (fit the ensemble in the run) stays empty, and it applies.
+        let models = |i: usize| -> Vec<&str> {
+            cells[i]
                 .set
                 .iter()
                 .filter(|(k, _)| k == "offline.model")
-                .count(),
-            3
-        );
-        assert!(cells[0].set.contains(&(
-            "offline.model".into(),
-            "/g/grids/../models/hopper-medium-v5".into()
-        )));
+                .map(|(_, v)| v.as_str().unwrap())
+                .collect()
+        };
         assert_eq!(
-            model(0),
-            ("hopper-medium-v5/loop-crr-own/0".into(), "".into())
-        );
-        assert!(
-            cells[1]
-                .set
-                .contains(&("offline.model".into(), "/abs/models/m".into()))
+            cells[0].dir,
+            PathBuf::from("hopper-medium-v5/loop-crr-own/0")
         );
         assert_eq!(
-            cells[2]
-                .set
-                .iter()
-                .find(|(k, _)| k == "offline.model")
-                .unwrap()
-                .1
-                .as_str(),
-            Some("/g/grids/models/shared")
+            models(0),
+            [
+                "/g/grids/models/shared",
+                "/g/grids/../models/hopper-medium-v5",
+                ""
+            ]
+        );
+        assert_eq!(
+            models(1),
+            [
+                "/g/grids/models/shared",
+                "/g/grids/../models/hopper-medium-v5",
+                "/abs/models/m",
+                ""
+            ]
+        );
+        assert_eq!(models(2), ["/g/grids/models/shared", ""]);
+        assert_eq!(
+            cells[0].setting("offline.model").unwrap().as_str(),
+            Some("")
         );
         assert!(cells[2].set.contains(&(
             "offline.dataset".into(),

@@ -295,11 +295,8 @@ fn every_documented_grid_parses_and_its_online_cells_resolve() {
             // Dataset cells need the datasets (their grid's header says how to make them). Their
             // ensembles are found from the grid file, as the datasets are: beside them.
             let path_of = |key: &str| {
-                cell.set
-                    .iter()
-                    .rev()
-                    .find(|(k, _)| k == key)
-                    .map(|(_, v)| PathBuf::from(v.as_str().unwrap()))
+                cell.setting(key)
+                    .map(|v| PathBuf::from(v.as_str().unwrap()))
             };
             if let Some(dataset) = path_of("offline.dataset") {
                 if let Some(model) = path_of("offline.model") {
