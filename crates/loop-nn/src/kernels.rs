@@ -594,6 +594,30 @@ fn bounded_logvar(raw: f32, lo: f32, hi: f32) -> (f32, f32, f32) {
     (lo + fast_softplus(b), a, b)
 }
 
+#[inline(always)]
+fn bound_logvar_body(d: usize, out: &mut [f32], lo: &[f32], hi: &[f32]) {
+    for row in out.chunks_exact_mut(2 * d) {
+        for ((v, &l), &h) in row[d..].iter_mut().zip(lo).zip(hi) {
+            *v = bounded_logvar(*v, l, h).0;
+        }
+    }
+}
+
+multiversion!(bound_logvar_mv, bound_logvar_body, (d: usize, out: &mut [f32], lo: &[f32], hi: &[f32]));
+
+/// Bounds the log-variance half of each row of `out` (`[rows, 2D]`: the mean, then the raw
+/// log-variance) in place by the double-softplus rule with `lo`/`hi` (`[D]`), as the NLL does;
+/// the inference path of a Gaussian head (the planner's model steps).
+pub fn bound_logvar_rows(out: &mut [f32], lo: &[f32], hi: &[f32]) {
+    let d = lo.len();
+    assert!(hi.len() == d && d > 0, "bound_logvar_rows: bounds");
+    assert!(
+        out.len().is_multiple_of(2 * d),
+        "bound_logvar_rows: rows of 2D"
+    );
+    bound_logvar_mv(d, out, lo, hi);
+}
+
 /// Per-element `(mu - y)^2 exp(-lv) + lv` of one row into `per` (`[D]`), with `out` holding
 /// `mu` then the raw log-variance, bounded by the double-softplus rule with `lo`/`hi` `[D]`.
 #[inline(always)]
@@ -932,6 +956,36 @@ mod tests {
             let s = 1.0 / (1.0 + (-x).exp());
             assert!((sigmoid(x) - s).abs() < 3e-7, "sigmoid({x})");
             x += 0.0173;
+        }
+    }
+
+    /// The vectorised bounds give the scalar rule's bits and leave the means alone (18 dims: one
+    /// full AVX-512 vector and a scalar tail per row); the bounded values lie above lo and at
+    /// most softplus(lo − hi) above hi.
+    #[test]
+    fn bounded_logvar_rows_match_the_scalar_rule() {
+        let d = 18;
+        let lo: Vec<f32> = (0..d).map(|j| -10.0 + 0.1 * j as f32).collect();
+        let hi: Vec<f32> = (0..d).map(|j| 0.5 - 0.05 * j as f32).collect();
+        let rows = 7;
+        let raw: Vec<f32> = (0..rows * 2 * d)
+            .map(|i| ((i * 37 % 101) as f32 - 50.0) * 0.4)
+            .collect();
+        let mut out = raw.clone();
+        bound_logvar_rows(&mut out, &lo, &hi);
+        for (r, (row, raw_row)) in out.chunks(2 * d).zip(raw.chunks(2 * d)).enumerate() {
+            assert_eq!(row[..d], raw_row[..d], "row {r}: the means changed");
+            for j in 0..d {
+                let scalar =
+                    lo[j] + fast_softplus(hi[j] - fast_softplus(hi[j] - raw_row[d + j]) - lo[j]);
+                assert_eq!(row[d + j].to_bits(), scalar.to_bits(), "row {r}, dim {j}");
+                let above_hi = (lo[j] - hi[j]).exp().ln_1p() + 1e-6;
+                assert!(
+                    row[d + j] > lo[j] && row[d + j] <= hi[j] + above_hi,
+                    "row {r}, dim {j}: {}",
+                    row[d + j]
+                );
+            }
         }
     }
 }

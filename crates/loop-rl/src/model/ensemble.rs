@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use loop_nn::kernels::{fast_exp, fast_softplus};
+use loop_nn::kernels::{bound_logvar_rows, fast_exp};
 use loop_nn::{
     Activation, Adam, AdamConfig, Device, EnsembleMlp, FitPath, InferenceWorkspace, LogVarBounds,
     ParamGroup, Params, Tensor, init_rng,
@@ -449,15 +449,11 @@ impl DynamicsModel {
             &mut ws.infer,
         )
         .map_err(Error::Model)?;
-        let (lo, hi) = (&self.lo, &self.hi);
+        let (lo, hi) = (&self.lo[..d], &self.hi[..d]);
+        // loop-nn's kernel runs the bounds on the CPU's widest vectors: as scalar code they were
+        // a tenth of a planning call.
         for_row_blocks(&mut ws.out[..out_len], 2 * d, |_, block| {
-            for row in block.chunks_exact_mut(2 * d) {
-                for j in 0..d {
-                    let raw = row[d + j];
-                    let lv = hi[j] - fast_softplus(hi[j] - raw);
-                    row[d + j] = lo[j] + fast_softplus(lv - lo[j]);
-                }
-            }
+            bound_logvar_rows(block, lo, hi)
         });
         Ok(&ws.out[..out_len])
     }
