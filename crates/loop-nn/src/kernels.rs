@@ -595,27 +595,40 @@ fn bounded_logvar(raw: f32, lo: f32, hi: f32) -> (f32, f32, f32) {
 }
 
 #[inline(always)]
-fn bound_logvar_body(d: usize, out: &mut [f32], lo: &[f32], hi: &[f32]) {
-    for row in out.chunks_exact_mut(2 * d) {
-        for ((v, &l), &h) in row[d..].iter_mut().zip(lo).zip(hi) {
+fn bound_logvar_body(d: usize, row_len: usize, out: &mut [f32], lo: &[f32], hi: &[f32]) {
+    // Each row of `row_len` floats ends with its `d` log-variances.
+    for row in out.chunks_exact_mut(row_len) {
+        for ((v, &l), &h) in row[row_len - d..].iter_mut().zip(lo).zip(hi) {
             *v = bounded_logvar(*v, l, h).0;
         }
     }
 }
 
-multiversion!(bound_logvar_mv, bound_logvar_body, (d: usize, out: &mut [f32], lo: &[f32], hi: &[f32]));
+multiversion!(bound_logvar_mv, bound_logvar_body, (d: usize, row_len: usize, out: &mut [f32], lo: &[f32], hi: &[f32]));
+
+fn check_bounds(what: &str, lo: &[f32], hi: &[f32]) -> usize {
+    let d = lo.len();
+    assert!(hi.len() == d && d > 0, "{what}: bounds");
+    d
+}
 
 /// Bounds the log-variance half of each row of `out` (`[rows, 2D]`: the mean, then the raw
 /// log-variance) in place by the double-softplus rule with `lo`/`hi` (`[D]`), as the NLL does;
 /// the inference path of a Gaussian head (the planner's model steps).
 pub fn bound_logvar_rows(out: &mut [f32], lo: &[f32], hi: &[f32]) {
-    let d = lo.len();
-    assert!(hi.len() == d && d > 0, "bound_logvar_rows: bounds");
+    let d = check_bounds("bound_logvar_rows", lo, hi);
     assert!(
         out.len().is_multiple_of(2 * d),
         "bound_logvar_rows: rows of 2D"
     );
-    bound_logvar_mv(d, out, lo, hi);
+    bound_logvar_mv(d, 2 * d, out, lo, hi);
+}
+
+/// [`bound_logvar_rows`] on raw log-variances alone (`[rows, D]`).
+pub fn bound_logvar(raw: &mut [f32], lo: &[f32], hi: &[f32]) {
+    let d = check_bounds("bound_logvar", lo, hi);
+    assert!(raw.len().is_multiple_of(d), "bound_logvar: rows of D");
+    bound_logvar_mv(d, d, raw, lo, hi);
 }
 
 /// Per-element `(mu - y)^2 exp(-lv) + lv` of one row into `per` (`[D]`), with `out` holding
@@ -973,6 +986,13 @@ mod tests {
             .collect();
         let mut out = raw.clone();
         bound_logvar_rows(&mut out, &lo, &hi);
+        // The `[rows, D]` form gives the same bits as the log-variance halves.
+        let mut halves: Vec<f32> = raw.chunks(2 * d).flat_map(|r| r[d..].to_vec()).collect();
+        bound_logvar(&mut halves, &lo, &hi);
+        for (r, (h, row)) in halves.chunks(d).zip(out.chunks(2 * d)).enumerate() {
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(h), bits(&row[d..]), "row {r}: [rows, D] form");
+        }
         for (r, (row, raw_row)) in out.chunks(2 * d).zip(raw.chunks(2 * d)).enumerate() {
             assert_eq!(row[..d], raw_row[..d], "row {r}: the means changed");
             for j in 0..d {

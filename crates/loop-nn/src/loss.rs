@@ -67,24 +67,27 @@ impl LogVarBounds {
         Ok(min.broadcast_add(&softplus(&lv.broadcast_sub(&min)?)?)?)
     }
 
-    /// In place on plain slices `[rows, dim]` (for inference; no allocation).
+    /// In place on plain slices `[rows, dim]` (for inference; no allocation), with the
+    /// vectorised rule of [`crate::kernels::bound_logvar`] (the fused NLL's arithmetic).
     pub fn apply_slice(&self, raw: &mut [f32]) -> Result<()> {
         let d = self.dim;
+        if !raw.len().is_multiple_of(d) {
+            return Err(Error::Config(format!(
+                "apply_slice: {} floats is not a whole number of rows of {d}",
+                raw.len()
+            )));
+        }
         crate::ops::with_slice(self.bounds.as_tensor(), "log-variance bounds", |b| {
             let (mn, mx) = b.split_at(d);
-            for row in raw.chunks_exact_mut(d) {
-                for ((v, lo), hi) in row.iter_mut().zip(mn).zip(mx) {
-                    let lv = hi - softplus_f32(hi - *v);
-                    *v = lo + softplus_f32(lv - lo);
-                }
-            }
+            crate::kernels::bound_logvar(raw, mn, mx);
         })?;
         Ok(())
     }
 
     /// In place on raw ensemble outputs `[rows, 2 * dim]` (mean, then raw log-variance, as
     /// [`crate::EnsembleMlp::infer`] writes them): bounds the log-variance half of every row and
-    /// leaves the means alone. No allocation.
+    /// leaves the means alone, as the planner's model step does
+    /// ([`crate::kernels::bound_logvar_rows`]). No allocation.
     pub fn apply_to_outputs(&self, out: &mut [f32]) -> Result<()> {
         let d = self.dim;
         if !out.len().is_multiple_of(2 * d) {
@@ -95,12 +98,7 @@ impl LogVarBounds {
         }
         crate::ops::with_slice(self.bounds.as_tensor(), "log-variance bounds", |b| {
             let (mn, mx) = b.split_at(d);
-            for row in out.chunks_exact_mut(2 * d) {
-                for ((v, lo), hi) in row[d..].iter_mut().zip(mn).zip(mx) {
-                    let lv = hi - softplus_f32(hi - *v);
-                    *v = lo + softplus_f32(lv - lo);
-                }
-            }
+            crate::kernels::bound_logvar_rows(out, mn, mx);
         })?;
         Ok(())
     }
@@ -136,10 +134,6 @@ impl LogVarBounds {
 pub fn softplus(x: &Tensor) -> Result<Tensor> {
     let tail = (x.abs()?.neg()?.exp()? + 1.0)?.log()?;
     Ok((x.relu()? + tail)?)
-}
-
-pub(crate) fn softplus_f32(x: f32) -> f32 {
-    x.max(0.0) + (-x.abs()).exp().ln_1p()
 }
 
 /// Gaussian NLL of an ensemble's outputs `[E, n, 2D]` (mean, raw log-variance) against targets

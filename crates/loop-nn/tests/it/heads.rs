@@ -138,6 +138,12 @@ fn double_softplus_bounds_and_nll_match_direct_computation() {
         );
     }
     assert!(bounds.apply_to_outputs(&mut rows[..3]).is_err());
+    assert!(bounds.apply_slice(&mut raw[..3]).is_err());
+    // The slice and whole-row forms are one rule: the same bits.
+    for (r, (got, bounded)) in rows.chunks_exact(4).zip(raw.chunks_exact(2)).enumerate() {
+        assert_eq!(got[2].to_bits(), bounded[0].to_bits(), "row {r}");
+        assert_eq!(got[3].to_bits(), bounded[1].to_bits(), "row {r}");
+    }
     for generic_path in [false, true] {
         let prev = loop_nn::force_generic(generic_path);
         let nll = gaussian_nll(&out, &y, &bounds)
