@@ -9,8 +9,12 @@
 #               (model.train_every = 50000 puts it there and nowhere else), then 1000 steps of
 #               planning and SAC updates. Steps per second at a 50k buffer with a refit every 250
 #               steps (the spec's K_m) = 1 / (seconds per planning step + refit seconds / 250).
+#   memory100k  peak memory of a LOOP-SAC HalfCheetah-v5 run holding 100k steps (this checkout
+#               only; the goal is absolute): 100,000 uniform-random steps, one refit on all of them
+#               (capped at 5 epochs: an epoch's buffers are the same at any epoch count), 1000
+#               steps of planning and SAC, one evaluation episode, checkpoints with the buffer.
 #
-#   scripts/bench_e2e.sh [quickstart] [cheetah50k]      (default both)
+#   scripts/bench_e2e.sh [quickstart] [cheetah50k] [memory100k]      (default the first two)
 #
 # Each run's directory stays under $OUT (default target/bench-e2e) for a look at metrics.csv.
 # THREADS (default: every core) is run.threads. The machine is shared: read the ratios.
@@ -23,7 +27,7 @@ OUT=${OUT:-target/bench-e2e}
 mkdir -p "$OUT"
 cargo build --release --locked -p loop-rl --bin loop-rl >/dev/null 2>&1 || cargo build --release --locked -p loop-rl --bin loop-rl
 BIN_NEW=$(realpath "${CARGO_TARGET_DIR:-target}/release/loop-rl")
-BIN_BASE=${BIN_BASE:-$(scripts/bench_base.sh "$BASE_REV")}
+case " $WHAT " in *" quickstart "*|*" cheetah50k "*) BIN_BASE=${BIN_BASE:-$(scripts/bench_base.sh "$BASE_REV")} ;; esac
 
 # run NAME BIN ARGS...: one `loop-rl train` with peak memory; prints "wall_s max_rss_kib".
 run() {
@@ -50,7 +54,12 @@ for w in $WHAT; do
           --set sac.start_steps=50000 --set model.train_every=50000 --set run.eval_every=50000 --set run.eval_episodes=1)" >&2
       done
       ;;
-    *) echo "unknown benchmark $w (quickstart, cheetah50k)" >&2; exit 2 ;;
+    memory100k)
+      echo "memory100k new: $(run memory100k-new "$BIN_NEW" --env HalfCheetah-v5 --algo loop-sac --steps 101000 --seed 0 \
+        --set sac.start_steps=100000 --set model.train_every=100000 --set model.max_epochs=5 \
+        --set run.eval_every=101000 --set run.eval_episodes=1)" >&2
+      ;;
+    *) echo "unknown benchmark $w (quickstart, cheetah50k, memory100k)" >&2; exit 2 ;;
   esac
 done
 
@@ -63,7 +72,8 @@ def rows(name):
 def timing(name):
     wall, rss = open(os.path.join(out, name + ".time")).read().split()[-2:]
     return float(wall), int(rss) / 1024
-print(f"{'':<44} {'this':>10} {base[:10]:>10} {'this/base':>10}")
+if {"quickstart", "cheetah50k"} & set(what):
+    print(f"{'':<44} {'this':>10} {base[:10]:>10} {'this/base':>10}")
 def line(label, a, b, fmt="{:>10.1f}"):
     print(f"{label:<44} {fmt.format(a)} {fmt.format(b)} {a / b:>10.2f}")
 if "quickstart" in what:
@@ -90,4 +100,7 @@ if "cheetah50k" in what:
     line("  env steps/s at a 50k buffer, refit/250", n[3], b[3], "{:>10.3f}")
     print(f"{'  this/base speed':<44} {n[3] / b[3]:>10.2f}x")
     line("  peak memory MiB", n[4], b[4])
+if "memory100k" in what:
+    wall, mib = timing("memory100k-new")
+    print(f"{'memory100k: peak memory MiB (100k buffer)':<44} {mib:>10.1f}   ({wall:.0f} s wall)")
 PY
