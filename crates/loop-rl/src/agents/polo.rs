@@ -11,7 +11,8 @@
 //!   states are unrelated, the amortisation LOOP and PETS rely on is lost, which is the cost the
 //!   paper points to) with the current V, and the weighted mean H-step return of the planner's
 //!   last iteration is the state's target (MPPI: softmax weights; CEM: the mean over its
-//!   elites); one Adam step regresses V on the batch.
+//!   elites); one Adam step regresses V on the batch. With `polo.target_tau < 1` the target
+//!   plans bootstrap with a polyak-averaged copy of V (moved after each step) instead of V.
 //!
 //! There is no actor and no Q: unlike LOOP, the value is that of the planner itself (the H-step
 //! lookahead policy's, with V as its own bootstrap).
@@ -21,6 +22,7 @@ use std::time::Instant;
 
 use super::uniform_action;
 use loop_envs::{BoxSpace, TaskFns};
+use loop_nn::optim::polyak_update;
 use loop_nn::{Activation, Adam, AdamConfig, Device, InferenceWorkspace, Mlp, Tensor};
 use rand::Rng;
 use rand_pcg::Pcg64;
@@ -105,6 +107,8 @@ pub struct PoloAgent {
     /// Plans from the IID replay states of the value targets (reset before each).
     target_planner: Planner,
     value: Mlp,
+    /// The polyak copy of V the target plans bootstrap with (`polo.target_tau < 1`).
+    value_target: Option<Mlp>,
     value_opt: Adam,
     ws: InferenceWorkspace,
     train_every: usize,
@@ -156,11 +160,17 @@ impl PoloAgent {
             &mut seeds.rng("init"),
         )?;
         let value_opt = Adam::plain(value.params().vars(), AdamConfig::with_lr(cfg.value_lr))?;
+        let value_target = if cfg.target_tau < 1.0 {
+            Some(value.deep_clone()?)
+        } else {
+            None
+        };
         Ok(Self {
             buffer: ReplayBuffer::new(config.sac.buffer_size, obs_dim, act_dim),
             core: ModelPlanner::new(model, Some(training), evaluation, task)?,
             target_planner,
             value,
+            value_target,
             value_opt,
             ws: InferenceWorkspace::new(),
             train_every: config.model.train_every,
@@ -205,12 +215,13 @@ impl PoloAgent {
         Ok(out)
     }
 
-    /// The value target of one state: a cold plan from `state_row` with the current V, its
-    /// last iteration's weighted mean return (softmax weights, or CEM's elites).
+    /// The value target of one state: a cold plan from `state_row` with the current V (or its
+    /// target copy), its last iteration's weighted mean return (softmax weights, or CEM's
+    /// elites).
     fn plan_target(&mut self) -> Result<f32> {
         self.target_planner.reset();
         let mut value = StateValue {
-            net: &self.value,
+            net: self.value_target.as_ref().unwrap_or(&self.value),
             ws: &mut self.ws,
         };
         let stats = self.core.plan_with(
@@ -247,6 +258,16 @@ impl PoloAgent {
         let l = finite_loss(&loss, "POLO value")?;
         let grads = loss.backward()?;
         self.value_opt.step(&grads)?;
+        if let Some(target) = &self.value_target {
+            for (t, v) in target
+                .params()
+                .vars()
+                .iter()
+                .zip(self.value.params().vars())
+            {
+                polyak_update(t, &v, self.cfg.target_tau)?;
+            }
+        }
         let s = &mut self.state.stats;
         s.value_steps += 1;
         s.value_loss += l;
@@ -269,11 +290,19 @@ impl PoloAgent {
     }
 
     fn parts(&mut self) -> Vec<Part<'_>> {
-        vec![
-            Part::Params("polo_value.safetensors", self.value.params()),
-            Part::Optimiser("polo_value_adam.safetensors", &mut self.value_opt),
-            Part::Json("polo_state.json", &mut self.state),
-        ]
+        let mut parts = vec![Part::Params("polo_value.safetensors", self.value.params())];
+        if let Some(target) = &self.value_target {
+            parts.push(Part::Params(
+                "polo_value_target.safetensors",
+                target.params(),
+            ));
+        }
+        parts.push(Part::Optimiser(
+            "polo_value_adam.safetensors",
+            &mut self.value_opt,
+        ));
+        parts.push(Part::Json("polo_state.json", &mut self.state));
+        parts
     }
 }
 

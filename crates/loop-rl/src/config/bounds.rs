@@ -86,6 +86,8 @@ pub const FLOAT_BOUNDS: &[(&str, f64, f64, bool)] = &[
     ("lbpo.cost_limit", 0.0, 1e9, false),
     ("mbpo.real_ratio", 0.0, 1.0, false),
     ("polo.value_lr", 0.0, 1.0, true),
+    // 0 would freeze the copy at V's initial weights.
+    ("polo.target_tau", 0.0, 1.0, true),
     ("mopo.penalty", 0.0, 1e6, false),
     ("mopo.real_ratio", 0.0, 1.0, false),
 ];

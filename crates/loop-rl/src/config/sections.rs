@@ -962,7 +962,9 @@ impl MbpoConfig {
 /// buffer and planned from (cold, no warm start) with the current V; each state's target is the
 /// planner's softmax-weighted H-step return of its last iteration, and one Adam step fits V to
 /// them. That planning per state is what makes POLO costly: `value_batch × value_updates /
-/// update_every` extra planning calls per environment step.
+/// update_every` extra planning calls per environment step. `target_tau < 1` makes the target
+/// plans bootstrap with a polyak-averaged copy of V instead of V itself (LOOP's critic's device,
+/// which neither POLO nor appendix D.2 describes; off by default).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PoloConfig {
@@ -976,6 +978,10 @@ pub struct PoloConfig {
     pub value_hidden: Vec<usize>,
     /// Adam learning rate of the value MLP, LOOP's critic's by default.
     pub value_lr: f64,
+    /// τ of the target copy of V that the value targets' plans bootstrap with, moved
+    /// `target ← (1 − τ) target + τ V` after each value step. 1 (the default) keeps no copy:
+    /// the targets bootstrap with V itself, as POLO does; LOOP's critic uses 0.005.
+    pub target_tau: f64,
 }
 
 impl Default for PoloConfig {
@@ -986,6 +992,7 @@ impl Default for PoloConfig {
             value_updates: 1,
             value_hidden: vec![256, 256],
             value_lr: 3e-4,
+            target_tau: 1.0,
         }
     }
 }

@@ -4,6 +4,7 @@
 //! cost, and each one's exact resume and config errors.
 
 use loop_envs::{BoxSpace, TaskFns};
+use loop_nn::{Activation, Device, InferenceWorkspace, Mlp};
 use loop_rl::agents::sac_ve::{Expansion, value_expansion_rows};
 use loop_rl::agents::{CriticTarget, SacAgent};
 use loop_rl::buffer::{Batch, Transition};
@@ -364,6 +365,83 @@ fn polo_plans_its_value_targets_from_replay_states_on_schedule() {
     assert_ne!(targets[0], targets[1]);
 }
 
+/// V's outputs on a fixed grid of Pendulum observations, from a POLO checkpoint's `file`
+/// (`polo_value.safetensors` or `polo_value_target.safetensors`) of the latest checkpoint in `run`.
+fn value_outputs(run: &std::path::Path, file: &str) -> Vec<f32> {
+    let (ckpt, _) = loop_rl::train::checkpoint::latest(run).unwrap();
+    let net = Mlp::new(
+        &[3, 32, 32, 1],
+        Activation::Relu,
+        Activation::Identity,
+        &Device::Cpu,
+        &mut Pcg64::seed_from_u64(9),
+    )
+    .unwrap();
+    net.params().load(ckpt.join(file)).unwrap();
+    let obs: Vec<f32> = (0..30).map(|i| (i as f32 * 0.37).sin() * 2.0).collect();
+    let mut out = vec![0.0; 10];
+    net.infer(&obs, 10, &mut out, &mut InferenceWorkspace::new())
+        .unwrap();
+    out
+}
+
+fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f32::max)
+}
+
+#[test]
+fn polo_target_copy_of_v_starts_at_v_and_lags_it() {
+    // V's initial weights: a run that stops at step 100, before the first value round (150).
+    let tmp = tempfile::tempdir().unwrap();
+    let init_dir = tmp.path().join("init");
+    train_to_end(&config("polo", 100), &init_dir);
+    let v0 = value_outputs(&init_dir, "polo_value.safetensors");
+    // The default (τ = 1) keeps no copy: the target plans bootstrap with V itself.
+    let plain_dir = tmp.path().join("plain");
+    let plain = train_to_end(&config("polo", 400), &plain_dir);
+    let (ckpt, _) = loop_rl::train::checkpoint::latest(&plain_dir).unwrap();
+    assert!(!ckpt.join("polo_value_target.safetensors").exists());
+    // τ = 1e-6: over 126 value steps the copy moves by about 1e-4 of the way, so it stays at V's
+    // initial weights while V itself learns.
+    let mut cfg = config("polo", 400);
+    cfg.polo.target_tau = 1e-6;
+    let frozen_dir = tmp.path().join("frozen");
+    let frozen = train_to_end(&cfg, &frozen_dir);
+    let target = value_outputs(&frozen_dir, "polo_value_target.safetensors");
+    let v = value_outputs(&frozen_dir, "polo_value.safetensors");
+    let moved = max_abs_diff(&v, &v0);
+    assert!(moved > 0.3, "V should have learned: {v:?} vs {v0:?}");
+    assert!(
+        max_abs_diff(&target, &v0) < 1e-3 * moved,
+        "the copy left V's initial weights: {target:?} vs {v0:?}"
+    );
+    // The same number of target plans, other targets: the copy is what they bootstrap with.
+    let (a, b) = (plain.last().unwrap(), frozen.last().unwrap());
+    assert_eq!(a["target_plans"], b["target_plans"]);
+    assert_ne!(a["value_target"], b["value_target"]);
+    // τ = 0.05: the copy sits strictly between V's start and V.
+    cfg.polo.target_tau = 0.05;
+    let lag_dir = tmp.path().join("lag");
+    train_to_end(&cfg, &lag_dir);
+    let target = value_outputs(&lag_dir, "polo_value_target.safetensors");
+    let v = value_outputs(&lag_dir, "polo_value.safetensors");
+    assert!(
+        max_abs_diff(&target, &v) > 1e-3 && max_abs_diff(&target, &v0) > 1e-3,
+        "{target:?} {v:?} {v0:?}"
+    );
+    // A resumed run restores the copy.
+    let mut cfg = config("polo", 500);
+    cfg.polo.target_tau = 0.05;
+    let (a, b) = full_and_resumed(&cfg, &tmp.path().join("resume"), 345);
+    assert_eq!(
+        a, b,
+        "resumed polo run (target copy) differs from the uninterrupted one"
+    );
+}
+
 /// LOOP-MOPO (appendix D.7) on the test config, with Table 8's ReLU model and rollout length 1.
 fn loop_mopo_config(steps: usize) -> Config {
     let mut cfg = config("loop-mopo", steps);
@@ -505,6 +583,8 @@ fn baseline_config_errors_name_the_key_and_the_fix() {
     assert!(e.contains("planner.horizon") && e.contains("polo"), "{e}");
     let e = err("[polo]\nvalue_batch = 0\n");
     assert!(e.contains("polo.value_batch"), "{e}");
+    let e = err("[polo]\ntarget_tau = 0.0\n");
+    assert!(e.contains("polo.target_tau"), "{e}");
     let e = err("[run]\nalgo = \"loop-mopo\"\n[model]\nlearn_reward = false\n");
     assert!(
         e.contains("loop-mopo") && e.contains("model.learn_reward = true"),
