@@ -137,12 +137,18 @@ pub fn score_matrix<'a>(
             None => r.points.last().map(|p| p.1),
         }
         .ok_or_else(|| {
-            Error::Input(format!(
-                "{} has no {} {}; pass --at a step every run evaluated at",
-                r.dir.display(),
-                spec.metric,
-                spec.at.map_or("at all".into(), |s| format!("at step {s}"))
-            ))
+            Error::Input(match spec.at {
+                Some(step) => format!(
+                    "{} has no {} at step {step}; pass --at a step every run evaluated at",
+                    r.dir.display(),
+                    spec.metric
+                ),
+                None => format!(
+                    "{} has no {} at all (no evaluation recorded yet); leave that run out",
+                    r.dir.display(),
+                    spec.metric
+                ),
+            })
         })?;
         let per_task = out
             .entry(r.label.clone())

@@ -292,6 +292,55 @@ fn aggregate_input_errors_say_what_to_fix() {
     assert!(err(&["--confidence", "95"]).contains("(0, 1)"));
 }
 
+#[test]
+fn aggregate_leaves_out_runs_that_have_not_evaluated_yet() {
+    // A grid in progress: one more sac seed on Hopper whose metrics hold training rows only.
+    let tmp = tempfile::tempdir().unwrap();
+    let runs = tmp.path().join("runs");
+    write_runs(&runs);
+    let fresh = runs.join("Hopper-v5/sac/5");
+    std::fs::create_dir_all(&fresh).unwrap();
+    std::fs::write(
+        fresh.join("config.toml"),
+        "[run]\nalgo = \"sac\"\nlabel = \"sac\"\nseed = 5\n[env]\nid = \"Hopper-v5\"\n",
+    )
+    .unwrap();
+    std::fs::write(
+        fresh.join("metrics.csv"),
+        "step,eval_return,eval_return_std,wall_s,env\n500,,,3,Hopper-v5\n",
+    )
+    .unwrap();
+    let o = bin()
+        .arg("report")
+        .arg(&runs)
+        .args(["--aggregate", "--reps", "200", "--out"])
+        .arg(tmp.path().join("r"))
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("Hopper-v5/sac/5") && stderr.contains("leaving that run out"),
+        "{stderr}"
+    );
+    // The 30 evaluated runs are scored, the fresh one is not.
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        stdout.contains("30 runs of 2 labels on 3 tasks"),
+        "{stdout}"
+    );
+    // Asked for a step, a run that evaluated but not there is still an error.
+    let o = bin()
+        .arg("report")
+        .arg(&runs)
+        .args(["--aggregate", "--at", "1500", "--out"])
+        .arg(tmp.path().join("r2"))
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("no eval_return at step 1500"));
+}
+
 /// An offline run of `label` on the dataset `task` at `dir/<label>/<seed>`: its config and
 /// `metrics.csv`.
 fn write_offline_run(dir: &Path, label: &str, seed: u64, task: &str, metrics_csv: &str) {

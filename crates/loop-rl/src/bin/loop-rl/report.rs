@@ -91,6 +91,12 @@ fn cmd_aggregate(args: &ReportArgs) -> anyhow::Result<()> {
     let mut runs = Vec::new();
     for d in &dirs {
         match aggregate::read_run(d, &args.metric) {
+            // A grid in progress holds runs that have not evaluated yet: no score to give them.
+            Ok(r) if r.points.is_empty() => eprintln!(
+                "warning: {} has no {} yet (no evaluation recorded: still running?); leaving that run out",
+                d.display(),
+                args.metric
+            ),
             Ok(r) => runs.push(r),
             Err(e) if compare::is_missing_column(&e) => {
                 eprintln!("warning: {e}; leaving that run out")
