@@ -1,7 +1,6 @@
 //! Twin Q critics with polyak-averaged targets.
 
 use crate::ensemble::EnsembleMlp;
-use crate::optim::polyak_update;
 use crate::params::Params;
 use crate::{Activation, Result};
 use candle_core::{Device, Tensor};
@@ -73,16 +72,7 @@ impl TwinQ {
 
     /// `target <- (1 - tau) target + tau q`.
     pub fn update_target(&self, tau: f64) -> Result<()> {
-        for (t, s) in self
-            .target
-            .params()
-            .vars()
-            .iter()
-            .zip(self.q.params().vars())
-        {
-            polyak_update(t, &s, tau)?;
-        }
-        Ok(())
+        self.target.params().polyak_from(&self.q.params(), tau)
     }
 
     /// The trainable parameters (the online critics).

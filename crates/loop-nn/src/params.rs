@@ -195,6 +195,22 @@ impl Params {
         }
         Ok(())
     }
+
+    /// `self <- (1 - tau) self + tau src`, variable by variable (a target network following
+    /// its source; same order and shapes, as [`Params::copy_from`]).
+    pub fn polyak_from(&self, src: &Params, tau: f64) -> Result<()> {
+        if self.len() != src.len() {
+            return Err(Error::Config(format!(
+                "polyak_from: {} parameters, source has {}",
+                self.len(),
+                src.len()
+            )));
+        }
+        for ((_, dst), (_, s)) in self.entries.iter().zip(&src.entries) {
+            crate::optim::polyak_update(dst, s, tau)?;
+        }
+        Ok(())
+    }
 }
 
 /// A `Var` from values, with a shape.

@@ -14,7 +14,6 @@
 use std::path::Path;
 
 use loop_envs::BoxSpace;
-use loop_nn::optim::polyak_update;
 use loop_nn::{
     Activation, Adam, AdamConfig, Device, InferenceWorkspace, Mlp, Params, Tensor, TwinQ,
 };
@@ -345,9 +344,9 @@ impl PlasAgent {
             pairs.push((t, p));
         }
         for (target, source) in pairs {
-            for (t, s) in target.params().vars().iter().zip(source.params().vars()) {
-                polyak_update(t, &s, self.cfg.tau)?;
-            }
+            target
+                .params()
+                .polyak_from(&source.params(), self.cfg.tau)?;
         }
 
         let s = &mut self.state.stats;

@@ -22,7 +22,6 @@ use std::time::Instant;
 
 use super::uniform_action;
 use loop_envs::{BoxSpace, TaskFns};
-use loop_nn::optim::polyak_update;
 use loop_nn::{Activation, Adam, AdamConfig, Device, InferenceWorkspace, Mlp, Tensor};
 use rand::Rng;
 use rand_pcg::Pcg64;
@@ -259,14 +258,9 @@ impl PoloAgent {
         let grads = loss.backward()?;
         self.value_opt.step(&grads)?;
         if let Some(target) = &self.value_target {
-            for (t, v) in target
+            target
                 .params()
-                .vars()
-                .iter()
-                .zip(self.value.params().vars())
-            {
-                polyak_update(t, &v, self.cfg.target_tau)?;
-            }
+                .polyak_from(&self.value.params(), self.cfg.target_tau)?;
         }
         let s = &mut self.state.stats;
         s.value_steps += 1;

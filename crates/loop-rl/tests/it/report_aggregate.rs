@@ -310,13 +310,18 @@ fn aggregate_leaves_out_runs_that_have_not_evaluated_yet() {
         "step,eval_return,eval_return_std,wall_s,env\n500,,,3,Hopper-v5\n",
     )
     .unwrap();
-    let o = bin()
-        .arg("report")
-        .arg(&runs)
-        .args(["--aggregate", "--reps", "200", "--out"])
-        .arg(tmp.path().join("r"))
-        .output()
-        .unwrap();
+    let aggregate = |args: &[&str], out: &str| {
+        bin()
+            .arg("report")
+            .arg(&runs)
+            .arg("--aggregate")
+            .args(args)
+            .arg("--out")
+            .arg(tmp.path().join(out))
+            .output()
+            .unwrap()
+    };
+    let o = aggregate(&["--reps", "200"], "r");
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{stderr}");
     assert!(
@@ -330,13 +335,7 @@ fn aggregate_leaves_out_runs_that_have_not_evaluated_yet() {
         "{stdout}"
     );
     // Asked for a step, a run that evaluated but not there is still an error.
-    let o = bin()
-        .arg("report")
-        .arg(&runs)
-        .args(["--aggregate", "--at", "1500", "--out"])
-        .arg(tmp.path().join("r2"))
-        .output()
-        .unwrap();
+    let o = aggregate(&["--at", "1500"], "r2");
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("no eval_return at step 1500"));
 }
